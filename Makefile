@@ -1,0 +1,40 @@
+# wlst developer commands. `make help` lists them.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+PYTHON ?= python3
+
+.DEFAULT_GOAL := help
+
+.PHONY: help
+help: ## show this help
+	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+
+.PHONY: install
+install: $(PY) ## create .venv and install wlst (editable, with dev extras; builds the Rust core)
+	$(PIP) install -q -e '.[dev]'
+
+.PHONY: demo
+demo: install ## install, then run the main job: `wlst demo`
+	$(VENV)/bin/wlst demo $(DEMO_ARGS)
+
+.PHONY: test
+test: install ## install, then run every check: cargo test, clippy, pytest, stub check
+	cargo test --quiet
+	cargo clippy --quiet --all-targets -- -D warnings
+	$(PY) -m mypy.stubtest wlst._core --allowlist .mypy-stubtest-allowlist
+	$(PY) -m pytest -q
+
+.PHONY: bench
+bench: install ## geometry benchmarks: criterion and the side-by-side with the peers
+	cargo bench --bench geometry
+	$(PY) benches/bench_geometry.py
+
+.PHONY: wheel
+wheel: $(PY) ## build a release wheel into dist/
+	$(VENV)/bin/maturin build --release --out dist

@@ -1,0 +1,43 @@
+"""wlst: weakly-supervised domain adaptation of LiDAR 3D object detectors.
+
+Box convention everywhere: ``(x, y, z, dx, dy, dz, heading)`` in the LiDAR frame, metres,
+``z`` at the box centre, heading in radians counter-clockwise from +x (see
+:mod:`wlst.boxes`).
+
+The geometry kernels live in the Rust extension :mod:`wlst._core` and are re-exported here
+and in :mod:`wlst.geometry`.
+"""
+
+from __future__ import annotations
+
+from wlst import _core
+from wlst._core import (
+    get_num_threads,
+    iou_3d,
+    iou_bev,
+    iou_sparse_pairs,
+    set_num_threads,
+)
+from wlst.errors import (
+    CheckpointError,
+    ConfigError,
+    DataFormatError,
+    InvalidInputError,
+    WlstError,
+)
+
+__version__: str = _core.__version__
+
+__all__ = [
+    "__version__",
+    "CheckpointError",
+    "ConfigError",
+    "DataFormatError",
+    "InvalidInputError",
+    "WlstError",
+    "get_num_threads",
+    "iou_3d",
+    "iou_bev",
+    "iou_sparse_pairs",
+    "set_num_threads",
+]

@@ -1,0 +1,30 @@
+//! wlst's geometry core (`wlst._core`). This file is only the manifest: modules and exports.
+//!
+//! Pure geometry lives in `geometry/` (no pyo3), the bindings in `py/`.
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod geometry;
+pub mod py;
+
+use pyo3::prelude::*;
+
+/// The extension module imported as `wlst._core`.
+#[pymodule]
+mod _core {
+    use super::*;
+
+    // threads
+    #[pymodule_export]
+    use py::threads::{get_num_threads, set_num_threads};
+    // rotated IoU
+    #[pymodule_export]
+    use py::iou::{iou_3d, iou_bev, iou_sparse_pairs};
+
+    #[pymodule_init]
+    fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
+        m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+        m.add("build_profile", if cfg!(debug_assertions) { "debug" } else { "release" })?;
+        Ok(())
+    }
+}

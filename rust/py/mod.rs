@@ -1,0 +1,7 @@
+//! Thin pyo3 wrappers over `crate::geometry`: extract and check arrays while attached,
+//! run the work detached on the wlst rayon pool, map errors once.
+
+pub mod arrays;
+pub mod errors;
+pub mod iou;
+pub mod threads;
