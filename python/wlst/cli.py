@@ -32,12 +32,28 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``wlst`` command."""
-    p = argparse.ArgumentParser(prog="wlst", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+def _register_demo(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     d = sub.add_parser("demo", help="run the built-in demo")
     d.set_defaults(func=_cmd_demo)
+
+
+# Each area registers its own subcommands: a function taking the subparsers object and
+# calling ``sub.add_parser(...)`` with ``set_defaults(func=...)``; ``func(args) -> int``.
+# Add one entry per area module (imported lazily so ``wlst --help`` stays fast).
+_REGISTRARS: list[str] = [
+    "wlst.cli:_register_demo",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``wlst`` command."""
+    import importlib
+
+    p = argparse.ArgumentParser(prog="wlst", description="wlst: weakly-supervised domain adaptation of LiDAR 3D detectors")
+    sub = p.add_subparsers(dest="command", required=True)
+    for ref in _REGISTRARS:
+        mod, fn = ref.split(":")
+        getattr(importlib.import_module(mod), fn)(sub)
     return p
 
 
