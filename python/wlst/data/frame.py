@@ -25,11 +25,15 @@ class Camera:
         lidar_to_image: (3, 4) float64: homogeneous unified-LiDAR point -> pixels
             (``u = h0 / h2``, ``v = h1 / h2``, depth ``h2`` > 0 in front).
         image_size: ``(width, height)`` in pixels.
+        lidar_to_camera: (4, 4) float64 or None: unified-LiDAR -> (rectified) camera frame
+            (KITTI ``R0_rect @ Tr_velo_to_cam`` with the ground shift folded in), needed to
+            write camera-frame labels and for the KITTI protocol's camera-frame overlaps.
     """
 
     name: str
     lidar_to_image: npt.NDArray[np.float64]
     image_size: tuple[int, int]
+    lidar_to_camera: npt.NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
