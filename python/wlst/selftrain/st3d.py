@@ -1,0 +1,122 @@
+"""ST3D's pseudo-label machinery: quality-aware triplet partition and memory ensemble/voting.
+
+Both operate on :class:`~wlst.selftrain.store.FramePseudoLabels` of one frame and return
+new objects (nothing is mutated, nothing is global).
+
+* **Triplet partition** (Yang et al., ST3D): on the IoU-quality score, ``score >= pos`` is a
+  positive pseudo-label, ``neg <= score < pos`` is *ignored* (neither foreground nor
+  background in target assignment), below ``neg`` is removed.
+* **Memory ensemble and voting**: old (memory) and new boxes are matched at 3D IoU >=
+  ``match_iou`` (greedy by IoU); a matched pair keeps the higher-scoring box (its miss count
+  reset); an unmatched old box counts a miss and becomes ignored at ``ignore_misses`` and is
+  removed at ``remove_misses``; unmatched new boxes are added.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from wlst import _core
+from wlst.selftrain.store import FramePseudoLabels
+
+__all__ = ["ST3DConfig", "triplet_partition", "memory_ensemble", "greedy_match"]
+
+
+@dataclass(frozen=True)
+class ST3DConfig:
+    """ST3D pseudo-label settings (defaults: Waymo -> KITTI in REFERENCE.md)."""
+
+    pos_thresh: float = 0.6
+    neg_thresh: float = 0.25
+    match_iou: float = 0.1
+    ignore_misses: int = 2
+    remove_misses: int = 3
+    memory_ensemble: bool = True
+
+
+def triplet_partition(labels: FramePseudoLabels, pos: float, neg: float) -> FramePseudoLabels:
+    """Drop ``score < neg``; mark ``neg <= score < pos`` ignored (keeps existing ignores)."""
+    keep = labels.scores >= neg
+    out = labels.select(keep)
+    ign = out.ignore | (out.scores < pos)
+    return FramePseudoLabels(out.boxes, out.scores, out.probs, out.source, ign, out.misses)
+
+
+def greedy_match(iou: npt.NDArray[np.floating], min_iou: float, strict: bool = False) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """One-to-one greedy matching on an (N, M) IoU matrix, highest IoU first (ties by
+    row then column). Pairs need ``iou >= min_iou`` (``> min_iou`` when ``strict``).
+
+    Returns (rows, cols) of the matched pairs.
+    """
+    if iou.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ok = iou > min_iou if strict else iou >= min_iou
+    r, c = np.nonzero(ok & (iou > 0))
+    if len(r) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    v = iou[r, c]
+    order = np.lexsort((c, r, -v))
+    used_r = np.zeros(iou.shape[0], bool)
+    used_c = np.zeros(iou.shape[1], bool)
+    out_r, out_c = [], []
+    for k in order:
+        i, j = r[k], c[k]
+        if used_r[i] or used_c[j]:
+            continue
+        used_r[i] = used_c[j] = True
+        out_r.append(i)
+        out_c.append(j)
+    return np.array(out_r, np.int64), np.array(out_c, np.int64)
+
+
+def memory_ensemble(old: FramePseudoLabels, new: FramePseudoLabels, cfg: ST3DConfig) -> FramePseudoLabels:
+    """Merge the memory ``old`` with this round's ``new`` labels (ST3D ME + voting)."""
+    if len(old) == 0:
+        return new
+    if len(new) == 0:
+        misses = old.misses + 1
+        out = FramePseudoLabels(old.boxes, old.scores, old.probs, old.source,
+                                old.ignore | (misses >= cfg.ignore_misses), misses.astype(np.int16))
+        return out.select(misses < cfg.remove_misses)
+    iou = _core.iou_3d(old.boxes, new.boxes)
+    ro, cn = greedy_match(iou, cfg.match_iou)
+    boxes, scores, probs, source, ignore, misses = [], [], [], [], [], []
+    for i, j in zip(ro, cn):
+        src = new if new.scores[j] >= old.scores[i] else old
+        k = j if src is new else i
+        boxes.append(src.boxes[k])
+        scores.append(src.scores[k])
+        probs.append(src.probs[k])
+        source.append(src.source[k])
+        ignore.append(bool(src.ignore[k]))
+        misses.append(0)
+    matched_old = np.zeros(len(old), bool)
+    matched_old[ro] = True
+    matched_new = np.zeros(len(new), bool)
+    matched_new[cn] = True
+    for i in np.flatnonzero(~matched_old):
+        m = int(old.misses[i]) + 1
+        if m >= cfg.remove_misses:
+            continue
+        boxes.append(old.boxes[i])
+        scores.append(old.scores[i])
+        probs.append(old.probs[i])
+        source.append(old.source[i])
+        ignore.append(bool(old.ignore[i]) or m >= cfg.ignore_misses)
+        misses.append(m)
+    for j in np.flatnonzero(~matched_new):
+        boxes.append(new.boxes[j])
+        scores.append(new.scores[j])
+        probs.append(new.probs[j])
+        source.append(new.source[j])
+        ignore.append(bool(new.ignore[j]))
+        misses.append(0)
+    if not boxes:
+        return FramePseudoLabels()
+    return FramePseudoLabels(
+        np.array(boxes, np.float64).reshape(-1, 7), np.array(scores, np.float32), np.array(probs, np.float32),
+        np.array(source, np.int8), np.array(ignore, bool), np.array(misses, np.int16),
+    )

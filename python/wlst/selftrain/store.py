@@ -1,0 +1,241 @@
+"""Pseudo-labels as explicit, versioned objects on disk (never module globals or pickles).
+
+A :class:`PseudoLabelSet` holds, for every target frame of one round, the pseudo boxes
+(unified LiDAR frame, see :mod:`wlst.boxes`) with their scores, existence probabilities,
+provenance (detector / autolabeler / both) and the ST3D bookkeeping (ignore flag, miss
+count). :class:`PseudoLabelStore` keeps one ``round_XXX.npz`` file per round in a run
+directory, written atomically (temp file + ``os.replace``), so a run killed at any moment
+finds either the previous or the new round, never a torn file.
+
+File format (version 1): an ``.npz`` with ``format_version``, ``frame_ids`` (F,),
+``offsets`` (F+1,) int64 (CSR over frames) and per-box arrays ``boxes`` (B, 7) float64,
+``scores`` (B,) float32, ``probs`` (B,) float32, ``source`` (B,) int8, ``ignore`` (B,) bool,
+``misses`` (B,) int16.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from wlst.errors import CheckpointError, InvalidInputError
+
+__all__ = ["SOURCE_DETECTOR", "SOURCE_AUTOLABELER", "SOURCE_BOTH", "FramePseudoLabels", "PseudoLabelSet", "PseudoLabelStore"]
+
+FORMAT_VERSION = 1
+SOURCE_DETECTOR = 0
+SOURCE_AUTOLABELER = 1
+SOURCE_BOTH = 2
+
+
+@dataclass(frozen=True)
+class FramePseudoLabels:
+    """Pseudo-labels of one frame.
+
+    Attributes:
+        boxes: (B, 7) float64 unified-LiDAR boxes.
+        scores: (B,) float32 confidence.
+        probs: (B,) float32 existence probability (geometric consistency), 1 where unknown.
+        source: (B,) int8 provenance: 0 detector, 1 autolabeler, 2 both.
+        ignore: (B,) bool — ST3D's triplet partition: neither foreground nor background.
+        misses: (B,) int16 — ST3D memory voting: consecutive rounds the box went unmatched.
+    """
+
+    boxes: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 7)))
+    scores: npt.NDArray[np.float32] = field(default_factory=lambda: np.zeros(0, np.float32))
+    probs: npt.NDArray[np.float32] = field(default_factory=lambda: np.zeros(0, np.float32))
+    source: npt.NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, np.int8))
+    ignore: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
+    misses: npt.NDArray[np.int16] = field(default_factory=lambda: np.zeros(0, np.int16))
+
+    def __post_init__(self) -> None:
+        n = len(self.boxes)
+        if np.asarray(self.boxes).shape != (n, 7):
+            raise InvalidInputError(f"FramePseudoLabels: boxes must be (B, 7), got {np.asarray(self.boxes).shape}")
+        for name in ("scores", "probs", "source", "ignore", "misses"):
+            if len(getattr(self, name)) != n:
+                raise InvalidInputError(f"FramePseudoLabels: '{name}' has {len(getattr(self, name))} entries, boxes {n}")
+
+    @staticmethod
+    def from_boxes(
+        boxes: npt.ArrayLike,
+        scores: npt.ArrayLike,
+        probs: npt.ArrayLike | None = None,
+        source: npt.ArrayLike | None = None,
+        ignore: npt.ArrayLike | None = None,
+    ) -> "FramePseudoLabels":
+        """Build from boxes and scores, defaulting the rest (probs 1, source detector)."""
+        b = np.asarray(boxes, np.float64).reshape(-1, 7)
+        n = len(b)
+        return FramePseudoLabels(
+            boxes=b,
+            scores=np.asarray(scores, np.float32).reshape(n),
+            probs=np.ones(n, np.float32) if probs is None else np.asarray(probs, np.float32).reshape(n),
+            source=np.zeros(n, np.int8) if source is None else np.asarray(source, np.int8).reshape(n),
+            ignore=np.zeros(n, bool) if ignore is None else np.asarray(ignore, bool).reshape(n),
+            misses=np.zeros(n, np.int16),
+        )
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def select(self, mask: npt.ArrayLike) -> "FramePseudoLabels":
+        """The subset where ``mask`` is True (bool (B,) or indices)."""
+        m = np.asarray(mask)
+        return FramePseudoLabels(self.boxes[m], self.scores[m], self.probs[m], self.source[m], self.ignore[m], self.misses[m])
+
+    @property
+    def positive_boxes(self) -> npt.NDArray[np.float64]:
+        """(P, 7) boxes used as foreground (not ignored)."""
+        return self.boxes[~self.ignore]
+
+    @property
+    def ignored_boxes(self) -> npt.NDArray[np.float64]:
+        """(I, 7) boxes marked ignore."""
+        return self.boxes[self.ignore]
+
+
+@dataclass(frozen=True)
+class PseudoLabelSet:
+    """Pseudo-labels of every frame of one round, keyed by frame id."""
+
+    frame_ids: tuple[str, ...]
+    labels: tuple[FramePseudoLabels, ...]
+    round: int = 0
+
+    def __post_init__(self) -> None:
+        if len(self.frame_ids) != len(self.labels):
+            raise InvalidInputError("PseudoLabelSet: frame_ids and labels differ in length")
+        if len(set(self.frame_ids)) != len(self.frame_ids):
+            raise InvalidInputError("PseudoLabelSet: duplicate frame ids")
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    def __iter__(self) -> Iterator[tuple[str, FramePseudoLabels]]:
+        return iter(zip(self.frame_ids, self.labels))
+
+    def get(self, frame_id: str) -> FramePseudoLabels:
+        """Labels of ``frame_id`` (empty when the frame has none)."""
+        try:
+            return self.labels[self.frame_ids.index(frame_id)]
+        except ValueError:
+            return FramePseudoLabels()
+
+    @property
+    def num_boxes(self) -> int:
+        """Total number of boxes."""
+        return sum(len(lab) for lab in self.labels)
+
+    def save(self, path: str | Path) -> None:
+        """Write atomically to ``path`` (``.npz``)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        counts = np.array([len(lab) for lab in self.labels], np.int64)
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+        def cat(name: str, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+            parts = [np.asarray(getattr(lab, name), dtype) for lab in self.labels]
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype)
+
+        arrays = {
+            "format_version": np.array(FORMAT_VERSION),
+            "round": np.array(self.round),
+            "frame_ids": np.array(self.frame_ids, dtype=np.str_),
+            "offsets": offsets,
+            "boxes": cat("boxes", np.float64, (0, 7)).reshape(-1, 7),
+            "scores": cat("scores", np.float32, (0,)),
+            "probs": cat("probs", np.float32, (0,)),
+            "source": cat("source", np.int8, (0,)),
+            "ignore": cat("ignore", np.bool_, (0,)),
+            "misses": cat("misses", np.int16, (0,)),
+        }
+        fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)  # type: ignore[arg-type]
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, p)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+
+    @staticmethod
+    def load(path: str | Path) -> "PseudoLabelSet":
+        """Read a file written by :meth:`save`; raises :class:`CheckpointError` if it is
+        missing, corrupt or of another format version."""
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                version = int(z["format_version"])
+                if version != FORMAT_VERSION:
+                    raise CheckpointError(f"{p}: pseudo-label format version {version}, expected {FORMAT_VERSION}")
+                off = z["offsets"]
+                ids = tuple(str(s) for s in z["frame_ids"])
+                cols = {k: z[k] for k in ("boxes", "scores", "probs", "source", "ignore", "misses")}
+                rnd = int(z["round"])
+        except CheckpointError:
+            raise
+        except (OSError, KeyError, ValueError) as e:
+            raise CheckpointError(f"{p}: cannot read pseudo-labels ({e})") from e
+        if len(off) != len(ids) + 1 or off[-1] != len(cols["boxes"]):
+            raise CheckpointError(f"{p}: inconsistent offsets")
+        labels = tuple(
+            FramePseudoLabels(**{k: v[off[i]:off[i + 1]] for k, v in cols.items()}) for i in range(len(ids))
+        )
+        return PseudoLabelSet(ids, labels, rnd)
+
+
+class PseudoLabelStore:
+    """One ``round_XXX.npz`` per self-training round inside ``root``."""
+
+    _pat = re.compile(r"^round_(\d{3,})\.npz$")
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def path(self, round_: int) -> Path:
+        """File of round ``round_``."""
+        return self.root / f"round_{round_:03d}.npz"
+
+    def save(self, labels: PseudoLabelSet) -> Path:
+        """Save ``labels`` as round ``labels.round`` (atomic)."""
+        p = self.path(labels.round)
+        labels.save(p)
+        return p
+
+    def load(self, round_: int) -> PseudoLabelSet:
+        """Load round ``round_``."""
+        return PseudoLabelSet.load(self.path(round_))
+
+    def rounds(self) -> list[int]:
+        """Rounds present on disk, ascending."""
+        if not self.root.is_dir():
+            return []
+        out = []
+        for f in self.root.iterdir():
+            m = self._pat.match(f.name)
+            if m:
+                out.append(int(m.group(1)))
+        return sorted(out)
+
+    def latest(self) -> PseudoLabelSet | None:
+        """The newest round, or None."""
+        r = self.rounds()
+        return self.load(r[-1]) if r else None
+
+
+def empty_set(frame_ids: Sequence[str], round_: int = 0) -> PseudoLabelSet:
+    """A set with no boxes for every frame."""
+    return PseudoLabelSet(tuple(frame_ids), tuple(FramePseudoLabels() for _ in frame_ids), round_)
