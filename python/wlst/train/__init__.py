@@ -1,0 +1,1 @@
+"""Training utilities: atomic checkpoints, distributed (torchrun/DDP) helpers, training loops."""
