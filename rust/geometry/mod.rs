@@ -7,5 +7,6 @@
 //! heading direction.
 
 pub mod boxes;
+pub mod hull;
 pub mod iou;
 pub mod polygon;
