@@ -20,6 +20,9 @@ mod _core {
     // rotated IoU
     #[pymodule_export]
     use py::iou::{iou_3d, iou_bev, iou_sparse_pairs};
+    // consistency fusion
+    #[pymodule_export]
+    use py::fusion::{consistency_fusion, consistency_fusion_batch, existence_probabilities};
 
     #[pymodule_init]
     fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -17,6 +17,9 @@ _I64 = npt.NDArray[np.int64]
 __all__ = [
     "__version__",
     "build_profile",
+    "consistency_fusion",
+    "consistency_fusion_batch",
+    "existence_probabilities",
     "get_num_threads",
     "iou_3d",
     "iou_bev",
@@ -31,3 +34,59 @@ def get_num_threads() -> int: ...
 def iou_bev(a: _ArrayLike, b: _ArrayLike) -> _F32: ...
 def iou_3d(a: _ArrayLike, b: _ArrayLike) -> _F32: ...
 def iou_sparse_pairs(a: _ArrayLike, b: _ArrayLike, kind: str = "bev", min_iou: float = 0.0) -> tuple[_I64, _I64, _F32]: ...
+
+# consistency fusion (rust/py/fusion.rs); the typed wrapper is wlst.fusion
+_Fused = tuple[
+    npt.NDArray[np.float64],  # boxes (n, 7)
+    _F32,  # scores (n,)
+    _F32,  # probs (n,)
+    npt.NDArray[np.int8],  # source (n,): 0 detector, 1 autolabeler, 2 both
+    _I64,  # det_index (n,), -1 none
+    _I64,  # aut_index (n,), -1 none
+    _F32,  # det_probs (N,)
+    _F32,  # aut_probs (M,)
+    tuple[int, int, int, int, int, int, int, int, int],  # counts (see wlst.fusion.FusionCounts)
+]
+
+def consistency_fusion(
+    det_boxes: _ArrayLike,
+    det_scores: _ArrayLike,
+    aut_boxes: _ArrayLike,
+    aut_scores: _ArrayLike,
+    aut_box2d_index: _ArrayLike,
+    boxes2d: _ArrayLike,
+    box2d_camera: _ArrayLike,
+    lidar_to_image: _ArrayLike,
+    image_sizes: _ArrayLike,
+    *,
+    t_exist: float = 0.7,
+    match_iou: float = 0.1,
+    t_score: float = 0.6,
+    require_both: bool = False,
+    det_min_score: float = 0.0,
+    hull_mode: str = "hull",
+    near: float = 0.1,
+) -> _Fused: ...
+def consistency_fusion_batch(
+    frames: Any,
+    *,
+    t_exist: float = 0.7,
+    match_iou: float = 0.1,
+    t_score: float = 0.6,
+    require_both: bool = False,
+    det_min_score: float = 0.0,
+    hull_mode: str = "hull",
+    near: float = 0.1,
+) -> list[_Fused]: ...
+def existence_probabilities(
+    det_boxes: _ArrayLike,
+    aut_boxes: _ArrayLike,
+    aut_box2d_index: _ArrayLike,
+    boxes2d: _ArrayLike,
+    box2d_camera: _ArrayLike,
+    lidar_to_image: _ArrayLike,
+    image_sizes: _ArrayLike,
+    *,
+    hull_mode: str = "hull",
+    near: float = 0.1,
+) -> tuple[_F32, _F32]: ...

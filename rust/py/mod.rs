@@ -3,5 +3,6 @@
 
 pub mod arrays;
 pub mod errors;
+pub mod fusion;
 pub mod iou;
 pub mod threads;
