@@ -42,6 +42,7 @@ def _register_demo(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -
 # Add one entry per area module (imported lazily so ``wlst --help`` stays fast).
 _REGISTRARS: list[str] = [
     "wlst.cli:_register_demo",
+    "wlst.eval.cli:register",
 ]
 
 
