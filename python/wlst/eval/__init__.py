@@ -8,7 +8,8 @@ field-of-view filtering, the closed gap, and pseudo-label quality.
 * :class:`KittiAnnotations` and the label / result file readers, and
   :func:`lidar_boxes_to_kitti` to turn LiDAR boxes into camera-frame annotations.
 * :func:`fov_mask` / :func:`filter_fov`, :func:`closed_gap`.
-* ``pseudo_label_quality`` (from :mod:`wlst.eval.pseudo_labels`, when present).
+* ``pseudo_label_quality`` / ``pseudo_label_report`` (from :mod:`wlst.eval.pseudo_labels`,
+  imported on first use).
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ __all__ = [
     "write_kitti_result_file",
 ]
 
-_LAZY = {"pseudo_label_quality": "wlst.eval.pseudo_labels"}
+_LAZY = {name: "wlst.eval.pseudo_labels" for name in
+         ("pseudo_label_quality", "pseudo_label_report", "PseudoLabelQuality", "PseudoLabelReport")}
 
 
 def __getattr__(name: str) -> Any:

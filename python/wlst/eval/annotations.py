@@ -403,8 +403,9 @@ def lidar_boxes_to_kitti(
 
     return KittiAnnotations(
         names=name_arr, truncated=_opt(truncated, -1.0, "truncated"),
-        occluded=_opt(occluded, -1.0, "occluded").astype(np.int64), alpha=alpha, bbox=box2d,
-        dimensions_hwl=np.stack([b[:, 5], b[:, 4], b[:, 3]], 1), location=loc, rotation_y=ry,
+        occluded=_opt(occluded, -1.0, "occluded").astype(np.int64), alpha=np.asarray(alpha, np.float64),
+        bbox=box2d, dimensions_hwl=np.stack([b[:, 5], b[:, 4], b[:, 3]], 1), location=loc,
+        rotation_y=np.asarray(ry, np.float64),
         score=None if scores is None else _opt(scores, 0.0, "scores"), frame_id=frame_id,
     )
 
@@ -430,7 +431,8 @@ def align_frames(
         p = [KittiAnnotations.from_objects(predictions[k], str(k)) if k in predictions
              else KittiAnnotations.empty(str(k), with_score=True) for k in keys]
         return g, p
-    gs, ps = list(gt), list(predictions)  # type: ignore[arg-type]
+    gs: list[KittiLabelLike] = list(gt)  # type: ignore[arg-type]
+    ps: list[KittiLabelLike] = list(predictions)  # type: ignore[arg-type]
     if len(gs) != len(ps):
         raise InvalidInputError(f"kitti_eval: {len(gs)} ground-truth frames but {len(ps)} prediction frames")
     return [KittiAnnotations.from_objects(x) for x in gs], [KittiAnnotations.from_objects(x) for x in ps]

@@ -128,11 +128,15 @@ def thresholds_from_scores(scores: npt.ArrayLike, num_gt: int, num_sample_pts: i
     return np.asarray(out)
 
 
-def _greedy(m: MatchInputs, thresholds: F64, counting: bool, compute_aos: bool):  # noqa: ANN202
+def _greedy(m: MatchInputs, thresholds: F64, counting: bool,
+            compute_aos: bool) -> tuple[I64, I64, F64, npt.NDArray[np.bool_], I64, F64]:
     """Run the per-frame greedy assignment for every threshold at once.
 
-    Returns ``(tp (T,), fn_matched_ignored..., assigned (T, C), cand_det (C,), tp_scores)``:
-    see the callers.
+    ``counting=False`` is the threshold pass (one "threshold", no score cut), ``True`` the
+    counting pass at each of ``thresholds`` (T,). Returns ``tp (T,)``, ``fn (T,)``,
+    ``similarity (T,)`` (sum of ``(1 + cos(dalpha)) / 2`` over true positives, with
+    ``compute_aos``), ``assigned (T, C)`` for the candidate detections ``cand (C,)`` (flat
+    indices of the detections in any pair) and the true-positive scores (threshold pass).
     """
     pd, pg, ov = m.pair_det, m.pair_gt, m.pair_overlap
     score = m.det_score[pd]
@@ -153,7 +157,7 @@ def _greedy(m: MatchInputs, thresholds: F64, counting: bool, compute_aos: bool):
     sim = np.zeros(t)
     tp_scores: list[F64] = []
     if len(pg) == 0:
-        return tp, fn, sim, assigned, cand, np.zeros(0), np.zeros(0, np.int64)
+        return tp, fn, sim, assigned, cand, np.zeros(0)
     gts, seg_start = np.unique(pg, return_index=True)
     seg_len = np.diff(np.append(seg_start, len(pg)))
     frames = m.gt_frame[gts]
@@ -192,19 +196,19 @@ def _greedy(m: MatchInputs, thresholds: F64, counting: bool, compute_aos: bool):
     active[gts] = True
     fn += int(((m.ignored_gt == 0) & ~active).sum())
     scores_out = np.concatenate(tp_scores) if tp_scores else np.zeros(0)
-    return tp, fn, sim, assigned, cand, scores_out, gts
+    return tp, fn, sim, assigned, cand, scores_out
 
 
 def threshold_pass(m: MatchInputs) -> F64:
     """The devkit's first pass (``compute_fp=False``): the scores of its true positives."""
-    _, _, _, _, _, scores, _ = _greedy(m, np.array([-np.inf]), counting=False, compute_aos=False)
+    _, _, _, _, _, scores = _greedy(m, np.array([-np.inf]), counting=False, compute_aos=False)
     return scores
 
 
 def counting_pass(m: MatchInputs, thresholds: F64, compute_aos: bool) -> tuple[I64, I64, I64, F64]:
     """The devkit's counting pass at every threshold: ``(tp, fp, fn, similarity)``, each (T,)."""
     thr = np.asarray(thresholds, np.float64)
-    tp, fn, sim, assigned, cand, _, _ = _greedy(m, thr, counting=True, compute_aos=compute_aos)
+    tp, fn, sim, assigned, cand, _ = _greedy(m, thr, counting=True, compute_aos=compute_aos)
     counted = m.ignored_det == 0
     if m.det_absorbed is not None:
         counted = counted & ~m.det_absorbed
