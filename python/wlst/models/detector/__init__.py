@@ -1,0 +1,58 @@
+"""3D detectors behind one interface (:mod:`~wlst.models.detector.api`).
+
+* :class:`PointPillars` — anchor-based pillar detector with an IoU branch (the default);
+* :class:`CenterPillars` — centre-based (CenterPoint-style) head on the same backbone;
+* :mod:`~wlst.models.detector.openpcdet` — adapter and layout converters for OpenPCDet models
+  (e.g. PV-RCNN on a GPU);
+* :func:`train_detector` / :func:`predict_frames` — training and inference loops.
+"""
+
+from wlst.models.detector.api import (
+    DetectionTarget,
+    Detections,
+    Detector,
+    DetectorBatch,
+    make_batch,
+    targets_from_frame,
+)
+from wlst.models.detector.centerpoint import CenterPillars
+from wlst.models.detector.config import (
+    AnchorHeadConfig,
+    BackboneConfig,
+    CenterHeadConfig,
+    CenterPillarsConfig,
+    PillarConfig,
+    PointPillarsConfig,
+    PostProcessConfig,
+)
+from wlst.models.detector.pointpillars import PointPillars
+from wlst.models.detector.train import (
+    DetectorTrainConfig,
+    TrainResult,
+    WorldAugConfig,
+    predict_frames,
+    train_detector,
+)
+
+__all__ = [
+    "AnchorHeadConfig",
+    "BackboneConfig",
+    "CenterHeadConfig",
+    "CenterPillars",
+    "CenterPillarsConfig",
+    "DetectionTarget",
+    "Detections",
+    "Detector",
+    "DetectorBatch",
+    "DetectorTrainConfig",
+    "PillarConfig",
+    "PointPillars",
+    "PointPillarsConfig",
+    "PostProcessConfig",
+    "TrainResult",
+    "WorldAugConfig",
+    "make_batch",
+    "predict_frames",
+    "targets_from_frame",
+    "train_detector",
+]

@@ -1,0 +1,212 @@
+"""Typed configs of the built-in detectors, with the ``small`` (CPU demo) and ``full``
+(the paper's range) presets.
+
+Ranges are in the unified LiDAR frame (metres; ground near z = 0, see :mod:`wlst.boxes`).
+``point_range = (x_min, y_min, z_min, x_max, y_max, z_max)``.
+
+``small`` covers the KITTI-protocol region only (the front camera's view: x in [0, 51.2],
+y in [-25.6, 25.6]) with 0.32 m pillars: a 160 x 160 pillar grid, a 2-stage 2D backbone
+(strides 2 and 4) and the head at stride 2 (0.64 m cells, 80 x 80 x 2 anchors). It trains at
+several frames per second on a 2-core CPU. ``full`` is the paper's detector range
+[-75.2, 75.2] m in x and y, z in [-2, 4] m, with 0.2 m pillars (752 x 752) and wider layers;
+it is meant for a GPU.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = [
+    "AnchorHeadConfig",
+    "BackboneConfig",
+    "CenterHeadConfig",
+    "CenterPillarsConfig",
+    "PillarConfig",
+    "PointPillarsConfig",
+    "PostProcessConfig",
+]
+
+
+@dataclass(frozen=True)
+class PillarConfig:
+    """Point-to-pillar encoding.
+
+    Attributes:
+        point_range: (x_min, y_min, z_min, x_max, y_max, z_max) metres; points outside are
+            dropped, boxes whose centre is outside are not targets.
+        pillar_size: (sx, sy) metres.
+        point_channels: how many leading point channels to use (3 = xyz only, as the paper).
+        out_channels: pillar feature width.
+    """
+
+    point_range: tuple[float, float, float, float, float, float] = (0.0, -25.6, -2.0, 51.2, 25.6, 4.0)
+    pillar_size: tuple[float, float] = (0.32, 0.32)
+    point_channels: int = 3
+    out_channels: int = 32
+
+    @property
+    def grid_size(self) -> tuple[int, int]:
+        """(nx, ny) pillars along x and y."""
+        r, s = self.point_range, self.pillar_size
+        return (int(round((r[3] - r[0]) / s[0])), int(round((r[4] - r[1]) / s[1])))
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """SECOND/PointPillars-style 2D backbone with FPN-style upsampling and concatenation.
+
+    Stage ``i`` is a stride-``layer_strides[i]`` 3x3 conv followed by ``layer_nums[i]`` 3x3
+    convs at ``num_filters[i]`` channels; each stage output is upsampled by
+    ``upsample_strides[i]`` (transposed conv, or a 1x1 conv for 1) to the head resolution and
+    the results are concatenated, so ``prod(layer_strides[:i+1]) / upsample_strides[i]`` must
+    be the same for every stage (checked when the backbone is built).
+    """
+
+    layer_nums: tuple[int, ...] = (3, 5)
+    layer_strides: tuple[int, ...] = (2, 2)
+    num_filters: tuple[int, ...] = (64, 128)
+    upsample_strides: tuple[int, ...] = (1, 2)
+    num_upsample_filters: tuple[int, ...] = (64, 64)
+
+    @property
+    def out_stride(self) -> int:
+        """Stride of the head's feature map w.r.t. the pillar grid."""
+        return math.prod(self.layer_strides) // self.upsample_strides[-1]
+
+    @property
+    def total_stride(self) -> int:
+        """Product of the stage strides (the pillar grid is padded to a multiple of it)."""
+        return math.prod(self.layer_strides)
+
+
+@dataclass(frozen=True)
+class PostProcessConfig:
+    """Inference post-processing (shared by both built-in heads).
+
+    Attributes:
+        score_thresh: minimum classification probability before NMS.
+        pre_nms_top_k: candidates kept (by final score) before NMS.
+        nms_iou: rotated BEV IoU above which a lower-scored box is suppressed.
+        max_detections: boxes kept per frame after NMS.
+        score_iou_weight: ``a`` in the final score ``cls^(1-a) * iou^a`` (0: classification
+            only, 1: SECOND-IoU's IoU-only confidence).
+    """
+
+    score_thresh: float = 0.1
+    pre_nms_top_k: int = 1000
+    nms_iou: float = 0.01
+    max_detections: int = 100
+    score_iou_weight: float = 0.5
+
+
+@dataclass(frozen=True)
+class AnchorHeadConfig:
+    """Anchor-based head (SECOND/PointPillars) with an IoU-prediction branch.
+
+    Attributes:
+        anchor_size: (dx, dy, dz) of the car anchor, metres.
+        anchor_z: anchor centre height, unified frame (ground near 0: half a car height).
+        rotations: anchor headings (radians).
+        pos_iou / neg_iou: BEV IoU with a target box at or above which an anchor is
+            foreground / below which it is background (between: ignored); each target's
+            best anchor is foreground too.
+        ignore_iou: anchors with BEV IoU > this to an ignore box get no classification loss.
+        num_dir_bins / dir_offset: direction classifier (resolves heading +- pi).
+        focal_alpha / focal_gamma: sigmoid focal loss.
+        cls_weight / box_weight / dir_weight / iou_weight: loss weights.
+        code_weights: per-coordinate weights of the box regression (x, y, z, dx, dy, dz, sin).
+    """
+
+    anchor_size: tuple[float, float, float] = (3.9, 1.6, 1.56)
+    anchor_z: float = 0.78
+    rotations: tuple[float, ...] = (0.0, math.pi / 2)
+    pos_iou: float = 0.6
+    neg_iou: float = 0.45
+    ignore_iou: float = 0.3
+    num_dir_bins: int = 2
+    dir_offset: float = math.pi / 4
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
+    cls_weight: float = 1.0
+    box_weight: float = 2.0
+    dir_weight: float = 0.2
+    iou_weight: float = 1.0
+    code_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class CenterHeadConfig:
+    """Centre-based (CenterPoint-style) heat-map head with an IoU-prediction branch.
+
+    Attributes:
+        head_channels: width of the shared 3x3 conv before the per-task 1x1 outputs.
+        gaussian_overlap / min_radius: CenterNet radius rule for the target Gaussians (cells).
+        ignore_radius_scale: cells within this multiple of an ignore box's radius get no
+            heat-map loss.
+        hm_weight / reg_weight / iou_weight: loss weights.
+        size_prior: (dx, dy, dz) the log-size regression is relative to.
+    """
+
+    head_channels: int = 64
+    gaussian_overlap: float = 0.1
+    min_radius: int = 2
+    ignore_radius_scale: float = 1.0
+    hm_weight: float = 1.0
+    reg_weight: float = 2.0
+    iou_weight: float = 1.0
+    size_prior: tuple[float, float, float] = (3.9, 1.6, 1.56)
+
+
+def _small_backbone() -> BackboneConfig:
+    return BackboneConfig()
+
+
+def _full_pillars() -> PillarConfig:
+    return PillarConfig(point_range=(-75.2, -75.2, -2.0, 75.2, 75.2, 4.0), pillar_size=(0.2, 0.2), out_channels=64)
+
+
+def _full_backbone() -> BackboneConfig:
+    return BackboneConfig(layer_nums=(3, 5, 5), layer_strides=(2, 2, 2), num_filters=(64, 128, 256),
+                          upsample_strides=(1, 2, 4), num_upsample_filters=(128, 128, 128))
+
+
+@dataclass(frozen=True)
+class PointPillarsConfig:
+    """The anchor-based pillar detector (:class:`~wlst.models.detector.pointpillars.PointPillars`)."""
+
+    pillars: PillarConfig = field(default_factory=PillarConfig)
+    backbone: BackboneConfig = field(default_factory=_small_backbone)
+    head: AnchorHeadConfig = field(default_factory=AnchorHeadConfig)
+    post: PostProcessConfig = field(default_factory=PostProcessConfig)
+
+    @classmethod
+    def small(cls) -> "PointPillarsConfig":
+        """CPU demo preset (front 51.2 m x +-25.6 m, 0.32 m pillars)."""
+        return cls()
+
+    @classmethod
+    def full(cls) -> "PointPillarsConfig":
+        """The paper's range ([-75.2, 75.2] m, z [-2, 4] m), 0.2 m pillars; for a GPU."""
+        return cls(pillars=_full_pillars(), backbone=_full_backbone(), post=PostProcessConfig(max_detections=300))
+
+
+@dataclass(frozen=True)
+class CenterPillarsConfig:
+    """The centre-based pillar detector (:class:`~wlst.models.detector.centerpoint.CenterPillars`)."""
+
+    pillars: PillarConfig = field(default_factory=PillarConfig)
+    backbone: BackboneConfig = field(default_factory=_small_backbone)
+    head: CenterHeadConfig = field(default_factory=CenterHeadConfig)
+    post: PostProcessConfig = field(default_factory=lambda: PostProcessConfig(nms_iou=0.1))
+
+    @classmethod
+    def small(cls) -> "CenterPillarsConfig":
+        """CPU demo preset (front 51.2 m x +-25.6 m, 0.32 m pillars)."""
+        return cls()
+
+    @classmethod
+    def full(cls) -> "CenterPillarsConfig":
+        """The paper's range ([-75.2, 75.2] m, z [-2, 4] m), 0.2 m pillars; for a GPU."""
+        return cls(pillars=_full_pillars(), backbone=_full_backbone(),
+                   post=PostProcessConfig(nms_iou=0.1, max_detections=300))

@@ -1,0 +1,325 @@
+"""Training and inference loops for any :class:`~wlst.models.detector.api.Detector` that is a
+``torch.nn.Module``.
+
+:func:`train_detector` — AdamW (Adam with decoupled weight decay, OpenPCDet's
+``adam_onecycle``) with a one-cycle schedule (cosine, momentum cycled in beta1), gradient
+clipping, world augmentations (random flip across the x axis, rotation and scaling about the
+LiDAR origin) after an optional per-sample ``transform`` hook (ROS, SN or object augmentation
+from :mod:`wlst.data`), tqdm progress bars, an atomic checkpoint every epoch
+(``out_dir/last.safetensors`` + ``out_dir/detector_config.json``) and exact resumption.
+
+Determinism: the data order of epoch ``e`` is ``DistributedSampler(seed=config.seed)`` with
+``set_epoch(e)`` and the augmentation of sample ``i`` in epoch ``e`` draws from
+``numpy.random.default_rng([seed, e, i])``, so no RNG state has to be carried across epochs:
+a run resumed from any epoch checkpoint produces the same weights as an uninterrupted one
+(on CPU, same thread count). Under ``torchrun`` the model is wrapped in DDP (gloo on CPU,
+nccl on GPU), each rank trains on its sampler shard and only rank 0 writes files.
+
+:func:`predict_frames` runs the evaluation step over frames in eval mode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from wlst.config import to_dict
+from wlst.data.frame import Frame
+from wlst.errors import CheckpointError, ConfigError, InvalidInputError
+from wlst.models.detector.api import DEFAULT_CLASS, DetectionTarget, Detections, DetectorBatch, make_batch, targets_from_frame
+from wlst.train import distributed as D
+from wlst.train.checkpoint import atomic_write_json, load_checkpoint, save_checkpoint
+
+__all__ = [
+    "DetectorTrainConfig",
+    "SampleTransform",
+    "TrainResult",
+    "WorldAugConfig",
+    "predict_frames",
+    "train_detector",
+    "world_augment",
+]
+
+#: A per-sample augmentation applied before the world augmentations: ``(frame, target, rng)
+#: -> (frame, target)``; it must draw all its randomness from ``rng``.
+SampleTransform = Callable[[Frame, DetectionTarget, np.random.Generator], tuple[Frame, DetectionTarget]]
+
+CHECKPOINT_NAME = "last.safetensors"
+CONFIG_NAME = "detector_config.json"
+
+
+@dataclass(frozen=True)
+class WorldAugConfig:
+    """Global augmentations of a sample (points and every box together).
+
+    Attributes:
+        flip_y: mirror across the x axis (``y -> -y``) with probability 0.5.
+        rotation: heading-range (radians) of a uniform rotation about +z at the origin.
+        scaling: range of a uniform global scale factor.
+    """
+
+    flip_y: bool = True
+    rotation: tuple[float, float] = (-math.pi / 4, math.pi / 4)
+    scaling: tuple[float, float] = (0.95, 1.05)
+
+
+@dataclass(frozen=True)
+class DetectorTrainConfig:
+    """Training settings.
+
+    Attributes:
+        epochs: passes over the data.
+        batch_size: frames per step and process.
+        lr: peak learning rate of the one-cycle schedule.
+        weight_decay: AdamW decoupled weight decay.
+        pct_start / div_factor / final_div_factor: one-cycle shape (OpenPCDet's defaults).
+        betas: (base, max) momentum cycled in Adam's beta1.
+        grad_clip: max global gradient norm.
+        seed: data order and augmentation seed.
+        num_threads: ``torch.set_num_threads`` for the run (None: leave as is).
+        augment: world augmentations.
+        class_name / ignore_names: ground-truth classes to detect / to ignore when targets
+            are derived from frame labels (``targets=None``).
+        keep_epoch_checkpoints: also keep ``epoch_XXX.safetensors`` per epoch.
+        progress: tqdm progress bars (rank 0).
+    """
+
+    epochs: int = 20
+    batch_size: int = 4
+    lr: float = 3e-3
+    weight_decay: float = 0.01
+    pct_start: float = 0.4
+    div_factor: float = 10.0
+    final_div_factor: float = 100.0
+    betas: tuple[float, float] = (0.85, 0.95)
+    grad_clip: float = 10.0
+    seed: int = 0
+    num_threads: int | None = None
+    augment: WorldAugConfig = field(default_factory=WorldAugConfig)
+    class_name: str = DEFAULT_CLASS
+    ignore_names: tuple[str, ...] = ("Van",)
+    keep_epoch_checkpoints: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.epochs < 0 or self.batch_size < 1 or self.lr <= 0 or self.grad_clip <= 0:
+            raise ConfigError("DetectorTrainConfig: epochs >= 0, batch_size >= 1, lr > 0, grad_clip > 0 required")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train_detector` returns.
+
+    Attributes:
+        history: per epoch (including epochs restored from a checkpoint), the mean of every
+            loss term plus ``epoch``, ``lr`` (at the epoch's end) and ``seconds``.
+        seconds: wall time of this call.
+        frames_per_second: training throughput of this call (this process).
+        checkpoint: path of the last checkpoint (None without ``out_dir``).
+    """
+
+    history: list[dict[str, float]]
+    seconds: float
+    frames_per_second: float
+    checkpoint: Path | None
+
+
+def _rot(xy: npt.NDArray[np.floating], a: float) -> npt.NDArray[np.floating]:
+    c, s = math.cos(a), math.sin(a)
+    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], 1)
+
+
+def _aug_boxes(b: npt.NDArray[np.float64], flip: bool, a: float, s: float) -> npt.NDArray[np.float64]:
+    b = b.copy()
+    if flip:
+        b[:, 1] = -b[:, 1]
+        b[:, 6] = -b[:, 6]
+    b[:, :2] = _rot(b[:, :2], a)
+    b[:, 6] += a
+    b[:, :6] *= s
+    return b
+
+
+def world_augment(points: npt.NDArray[np.float32], target: DetectionTarget, cfg: WorldAugConfig,
+                  rng: np.random.Generator) -> tuple[npt.NDArray[np.float32], DetectionTarget]:
+    """Flip / rotate / scale (in this order) a sample's points (N, C) and all its boxes."""
+    flip = bool(cfg.flip_y and rng.random() < 0.5)
+    a = float(rng.uniform(*cfg.rotation))
+    s = float(rng.uniform(*cfg.scaling))
+    p = points.copy()
+    if flip:
+        p[:, 1] = -p[:, 1]
+    p[:, :2] = _rot(p[:, :2].astype(np.float64), a)
+    p[:, :3] *= s
+    return p, DetectionTarget(_aug_boxes(target.boxes, flip, a, s), _aug_boxes(target.ignore_boxes, flip, a, s))
+
+
+def _sample(data: Sequence[Frame], targets: Sequence[DetectionTarget] | None, i: int, epoch: int,
+            cfg: DetectorTrainConfig, transform: SampleTransform | None) -> tuple[Frame, DetectionTarget]:
+    frame = data[i]
+    tgt = targets[i] if targets is not None else targets_from_frame(frame, cfg.class_name, cfg.ignore_names)
+    rng = np.random.default_rng([cfg.seed, epoch, i])
+    if transform is not None:
+        frame, tgt = transform(frame, tgt, rng)
+    pts, tgt = world_augment(np.asarray(frame.points, np.float32), tgt, cfg.augment, rng)
+    return replace(frame, points=pts), tgt
+
+
+def _resolved(model: nn.Module, cfg: DetectorTrainConfig) -> dict[str, Any]:
+    mcfg = getattr(model, "cfg", None)
+    return {"model_class": type(model).__name__, "model": to_dict(mcfg) if mcfg is not None else None,
+            "train": to_dict(cfg)}
+
+
+def train_detector(
+    model: nn.Module,
+    frames_or_dataset: Sequence[Frame],
+    targets: Sequence[DetectionTarget] | None = None,
+    config: DetectorTrainConfig | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    transform: SampleTransform | None = None,
+    on_epoch_end: Callable[[int, dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train ``model`` (a Detector ``nn.Module`` whose ``forward`` is its ``loss``).
+
+    Args:
+        model: the detector, initialised (seed torch before building it for reproducibility).
+        frames_or_dataset: indexable frames (a list, or a dataset with ``__len__`` /
+            ``__getitem__`` returning :class:`~wlst.data.frame.Frame`).
+        targets: per frame, its :class:`DetectionTarget` (e.g. pseudo labels with ignored
+            boxes); None derives them from the frames' labels (``config.class_name`` /
+            ``config.ignore_names``).
+        config: :class:`DetectorTrainConfig` (default settings if None).
+        out_dir: where ``last.safetensors`` and ``detector_config.json`` go (None: no files).
+        resume: continue from ``out_dir/last.safetensors`` if it exists (the stored train
+            config must equal ``config``).
+        transform: optional per-sample augmentation before the world augmentations.
+        on_epoch_end: called on rank 0 as ``on_epoch_end(epoch, stats)`` after each epoch's
+            checkpoint is written (1-based epoch).
+
+    Returns:
+        A :class:`TrainResult`. The model is left in train mode with the final weights.
+
+    Raises:
+        ConfigError: ``resume`` with a checkpoint of a different train or model config.
+        InvalidInputError: ``targets`` of the wrong length, or an empty dataset.
+    """
+    cfg = config or DetectorTrainConfig()
+    n = len(frames_or_dataset)
+    if n == 0:
+        raise InvalidInputError("train_detector: no frames")
+    if targets is not None and len(targets) != n:
+        raise InvalidInputError(f"train_detector: {n} frames but {len(targets)} targets")
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    info = D.init_distributed()
+    net = D.wrap_ddp(model, info)
+    core = D.unwrap(net)
+    params = [p for p in core.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, betas=(cfg.betas[1], 0.999), weight_decay=cfg.weight_decay)
+    sampler: torch.utils.data.DistributedSampler[int] = torch.utils.data.DistributedSampler(
+        range(n), num_replicas=info.world_size, rank=info.rank,  # type: ignore[arg-type]
+        shuffle=True, seed=cfg.seed, drop_last=False)
+    steps_per_epoch = math.ceil(len(sampler) / cfg.batch_size)
+    total = max(cfg.epochs * steps_per_epoch, 1)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=cfg.lr, total_steps=total, pct_start=cfg.pct_start, div_factor=cfg.div_factor,
+        final_div_factor=cfg.final_div_factor, base_momentum=cfg.betas[0], max_momentum=cfg.betas[1])
+
+    out = Path(out_dir) if out_dir is not None else None
+    resolved = _resolved(core, cfg)
+    history: list[dict[str, float]] = []
+    start_epoch = 0
+    ck_path = out / CHECKPOINT_NAME if out is not None else None
+    if resume and ck_path is not None and ck_path.exists():
+        ck = load_checkpoint(ck_path, map_location=info.device)
+        stored = ck.meta.get("resolved", {})
+        if {k: v for k, v in stored.get("train", {}).items() if k != "progress"} != \
+                {k: v for k, v in resolved["train"].items() if k != "progress"} or \
+                stored.get("model") != resolved["model"]:
+            raise ConfigError(f"{ck_path}: checkpoint was written with another train/model config; "
+                              "use a new out_dir or the same config")
+        core.load_state_dict(ck.model_state)
+        try:
+            opt.load_state_dict(ck.optimizer_state["optimizer"])
+            sched.load_state_dict(ck.optimizer_state["scheduler"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{ck_path}: optimizer state does not fit ({e})") from None
+        start_epoch = int(ck.meta["epoch"])
+        history = list(ck.meta.get("history", []))
+    if out is not None and info.is_main:
+        atomic_write_json(out / CONFIG_NAME, resolved)
+
+    t_start = time.perf_counter()
+    frames_seen = 0
+    net.train()
+    for epoch in range(start_epoch, cfg.epochs):
+        t0 = time.perf_counter()
+        sampler.set_epoch(epoch)
+        order = list(sampler)
+        sums: dict[str, float] = {}
+        bar = tqdm(range(steps_per_epoch), desc=f"detector epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not (cfg.progress and info.is_main), leave=False)
+        for step in bar:
+            idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
+            samples = [_sample(frames_or_dataset, targets, i, epoch, cfg, transform) for i in idx]
+            batch = make_batch([s[0] for s in samples], [s[1] for s in samples])
+            losses = net(batch)
+            opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+            opt.step()
+            sched.step()
+            frames_seen += len(idx)
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+            bar.set_postfix(loss=f"{float(losses['loss'].detach()):.3f}")
+        D.broadcast_buffers(core, info)  # every rank ends the epoch with rank 0's BN statistics
+        stats = {k: v / steps_per_epoch for k, v in sums.items()}
+        stats.update(epoch=float(epoch + 1), lr=float(sched.get_last_lr()[0]), seconds=time.perf_counter() - t0)
+        history.append(stats)
+        if out is not None and info.is_main:
+            meta = {"epoch": epoch + 1, "history": history, "resolved": resolved}
+            state = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict()}
+            save_checkpoint(ck_path, core.state_dict(), state, meta)  # type: ignore[arg-type]
+            if cfg.keep_epoch_checkpoints:
+                save_checkpoint(out / f"epoch_{epoch + 1:03d}.safetensors", core.state_dict(), state, meta)
+        D.barrier(info)
+        if on_epoch_end is not None and info.is_main:
+            on_epoch_end(epoch + 1, stats)
+    secs = time.perf_counter() - t_start
+    return TrainResult(history, secs, frames_seen / secs if secs > 0 else 0.0, ck_path)
+
+
+def predict_frames(model: nn.Module, frames: Sequence[Frame], batch_size: int = 4,
+                   progress: bool = False) -> list[Detections]:
+    """Detections for every frame (eval mode, no gradients); the model's mode is restored.
+
+    Args:
+        model: a Detector ``nn.Module`` (DDP-wrapped or not).
+        frames: indexable frames.
+        batch_size: frames per forward pass.
+        progress: show a tqdm bar.
+    """
+    core = D.unwrap(model)
+    was_training = core.training
+    core.eval()
+    out: list[Detections] = []
+    try:
+        for s in tqdm(range(0, len(frames), batch_size), desc="detect", disable=not progress, leave=False):
+            batch: DetectorBatch = make_batch([frames[i] for i in range(s, min(s + batch_size, len(frames)))])
+            out.extend(core.predict(batch))  # type: ignore[operator]
+    finally:
+        core.train(was_training)
+    return out

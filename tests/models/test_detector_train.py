@@ -1,0 +1,191 @@
+"""Training loops: the built-in detectors learn planted cars, a resumed run equals an
+uninterrupted one, and 2-process DDP (gloo, torchrun) ends with identical weights."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from detector_synth import synth_frames, tiny_pillars_config
+
+import wlst
+from wlst.errors import ConfigError, InvalidInputError
+from wlst.models.detector import (
+    CenterPillars,
+    CenterPillarsConfig,
+    DetectionTarget,
+    DetectorTrainConfig,
+    PointPillars,
+    PostProcessConfig,
+    WorldAugConfig,
+    predict_frames,
+    targets_from_frame,
+    train_detector,
+)
+from wlst.models.detector.train import world_augment
+from wlst.train.checkpoint import load_checkpoint
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _recall(frames, dets, thr):
+    hit = []
+    for f, d in zip(frames, dets):
+        iou = wlst.iou_3d(f.boxes3d, d.boxes) if len(d) else np.zeros((len(f.boxes3d), 1))
+        hit += list(iou.max(1) >= thr)
+    return float(np.mean(hit))
+
+
+def test_pointpillars_learns_planted_cars():
+    torch.manual_seed(0)
+    frames = synth_frames(16)
+    model = PointPillars(tiny_pillars_config())
+    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False))
+    assert len(res.history) == 30 and res.frames_per_second > 0
+    first, last = res.history[0]["loss"], np.mean([h["loss"] for h in res.history[-3:]])
+    assert last < 0.7 * first
+    assert model.training  # left in train mode
+    dets = predict_frames(model, frames[:8] + synth_frames(4, seed=99))
+    assert model.training  # predict_frames restores the mode
+    assert _recall(frames[:8], dets[:8], 0.5) >= 0.7
+    assert _recall(synth_frames(4, seed=99), dets[8:], 0.5) >= 0.5  # unseen frames
+    d = dets[0]
+    assert np.all(np.diff(d.scores) <= 0) and d.boxes.dtype == np.float64
+    assert np.all((d.iou_scores >= 0) & (d.iou_scores <= 1)) and np.all(d.boxes[:, 6] < np.pi)
+    # scores are the IoU-weighted confidence of the two branches
+    np.testing.assert_allclose(d.scores, np.sqrt(d.cls_scores * d.iou_scores), rtol=1e-4)
+
+
+def test_centerpillars_learns_planted_cars():
+    torch.manual_seed(0)
+    cp = tiny_pillars_config()
+    model = CenterPillars(CenterPillarsConfig(pillars=cp.pillars, backbone=cp.backbone,
+                                              post=PostProcessConfig(score_thresh=0.05, nms_iou=0.1)))
+    frames = synth_frames(16)
+    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False))
+    assert np.mean([h["loss"] for h in res.history[-3:]]) < 0.7 * res.history[0]["loss"]
+    assert _recall(frames[:8], predict_frames(model, frames[:8]), 0.5) >= 0.4
+
+
+def test_ignore_boxes_are_neither_foreground_nor_background():
+    torch.manual_seed(0)
+    model = PointPillars(tiny_pillars_config())
+    f = synth_frames(1)[0]
+    t_all = DetectionTarget(f.boxes3d)
+    t_ign = DetectionTarget(f.boxes3d[1:], f.boxes3d[:1])
+    from wlst.models.detector import make_batch
+
+    la = model.loss(make_batch([f], [t_all]))
+    li = model.loss(make_batch([f], [t_ign]))
+    assert float(li["num_pos"]) < float(la["num_pos"])
+    assert torch.isfinite(li["loss"]) and torch.isfinite(la["loss"])
+
+
+def _local(points, box):
+    """Points in the box frame, in units of the box's half extents."""
+    c, s = np.cos(box[6]), np.sin(box[6])
+    d = points[:, :3].astype(np.float64) - box[:3]
+    return np.stack([(c * d[:, 0] + s * d[:, 1]) / box[3], (-s * d[:, 0] + c * d[:, 1]) / box[4], d[:, 2] / box[5]], 1)
+
+
+def test_world_augment_moves_points_and_boxes_together():
+    f = synth_frames(1)[0]
+    t = DetectionTarget(f.boxes3d[:2], f.boxes3d[2:])
+    rng = np.random.default_rng(0)
+    flips = set()
+    for _ in range(8):
+        p, t2 = world_augment(f.points, t, WorldAugConfig(), rng)
+        assert p.shape == f.points.shape and p.dtype == np.float32
+        assert not np.allclose(t2.boxes, t.boxes)
+        for before, after in ((t.boxes, t2.boxes), (t.ignore_boxes, t2.ignore_boxes)):
+            for b0, b1 in zip(before, after):
+                l0, l1 = _local(f.points, b0), _local(p, b1)
+                flipped = np.allclose(l1[:, 1], -l0[:, 1], atol=1e-4)
+                flips.add(flipped)
+                if flipped:  # a mirror flips the box's own y axis
+                    l1[:, 1] *= -1
+                np.testing.assert_allclose(l1, l0, atol=1e-4)
+        assert np.allclose(t2.boxes[:, 3:6] / t.boxes[:, 3:6], t2.boxes[0, 3] / t.boxes[0, 3])  # one global scale
+    assert flips == {True, False}
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    frames = synth_frames(6)
+    cfg = DetectorTrainConfig(epochs=3, batch_size=2, lr=3e-3, progress=False, seed=3)
+
+    torch.manual_seed(0)
+    a = PointPillars(tiny_pillars_config())
+    ra = train_detector(a, frames, config=cfg, out_dir=tmp_path / "a")
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(epoch, stats):
+        if epoch == 1:
+            raise Stop
+
+    torch.manual_seed(0)
+    b = PointPillars(tiny_pillars_config())
+    with pytest.raises(Stop):
+        train_detector(b, frames, config=cfg, out_dir=tmp_path / "b", on_epoch_end=stop_after_first)
+    assert load_checkpoint(tmp_path / "b" / "last.safetensors").meta["epoch"] == 1
+    torch.manual_seed(123)  # a fresh process would start from other weights; resume restores them
+    c = PointPillars(tiny_pillars_config())
+    rc = train_detector(c, frames, config=cfg, out_dir=tmp_path / "b", resume=True)
+    assert [h["epoch"] for h in rc.history] == [1.0, 2.0, 3.0]
+    for (k, va), vc in zip(a.state_dict().items(), c.state_dict().values()):
+        assert torch.equal(va, vc), k
+    assert [h["loss"] for h in ra.history] == [h["loss"] for h in rc.history]
+    ck = load_checkpoint(tmp_path / "a" / "last.safetensors")
+    assert ck.meta["epoch"] == 3 and ck.meta["resolved"]["model_class"] == "PointPillars"
+    assert (tmp_path / "a" / "detector_config.json").exists()
+
+    # a finished run resumes to a no-op; another config is refused
+    rd = train_detector(c, frames, config=cfg, out_dir=tmp_path / "b", resume=True)
+    assert len(rd.history) == 3
+    with pytest.raises(ConfigError, match="another train/model config"):
+        train_detector(c, frames, config=DetectorTrainConfig(epochs=4, batch_size=2, progress=False),
+                       out_dir=tmp_path / "b", resume=True)
+
+
+def test_train_rejects_bad_input():
+    model = PointPillars(tiny_pillars_config())
+    with pytest.raises(InvalidInputError, match="no frames"):
+        train_detector(model, [], config=DetectorTrainConfig(progress=False))
+    with pytest.raises(InvalidInputError, match="targets"):
+        train_detector(model, synth_frames(2), targets=[DetectionTarget()], config=DetectorTrainConfig(progress=False))
+    with pytest.raises(ConfigError):
+        DetectorTrainConfig(batch_size=0)
+
+
+def test_ddp_two_cpu_processes_end_identical(tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
+               OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "0",
+           "--rdzv-backend", "c10d", "--rdzv-endpoint", "localhost:0", str(HERE / "ddp_worker.py"), str(tmp_path)]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    w0 = load_checkpoint(tmp_path / "rank0.safetensors")
+    w1 = load_checkpoint(tmp_path / "rank1.safetensors")
+    assert w0.meta == w1.meta == {"world_size": 2, "epochs": 2}
+    for k, v in w0.model_state.items():
+        assert torch.equal(v, w1.model_state[k]), k
+    torch.manual_seed(1234)
+    init = PointPillars(tiny_pillars_config()).state_dict()
+    assert not torch.equal(init["head.conv_box.weight"], w0.model_state["head.conv_box.weight"])  # it trained
+    ck = load_checkpoint(tmp_path / "run" / "last.safetensors")
+    for k, v in w0.model_state.items():
+        assert torch.equal(v, ck.model_state[k]), k
