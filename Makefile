@@ -35,6 +35,10 @@ bench: install ## geometry benchmarks: criterion and the side-by-side with the p
 	cargo bench --bench geometry
 	$(PY) benches/bench_geometry.py
 
+.PHONY: bench-eval
+bench-eval: install ## KITTI evaluation on a KITTI-val-sized generated set (3,769 frames)
+	$(PY) benches/bench_eval.py
+
 .PHONY: wheel
 wheel: $(PY) ## build a release wheel into dist/
 	$(VENV)/bin/maturin build --release --out dist
