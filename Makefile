@@ -39,6 +39,10 @@ bench: install ## geometry benchmarks: criterion and the side-by-side with the p
 bench-eval: install ## KITTI evaluation on a KITTI-val-sized generated set (3,769 frames)
 	$(PY) benches/bench_eval.py
 
+.PHONY: bench-fusion
+bench-fusion: install ## consistency fusion: Rust kernel vs the Python/shapely reference
+	$(PY) benches/bench_fusion.py
+
 .PHONY: wheel
 wheel: $(PY) ## build a release wheel into dist/
 	$(VENV)/bin/maturin build --release --out dist
