@@ -6,6 +6,7 @@
 pub mod error;
 pub mod geometry;
 pub mod py;
+pub mod sim;
 
 use pyo3::prelude::*;
 
@@ -23,6 +24,10 @@ mod _core {
     // consistency fusion
     #[pymodule_export]
     use py::fusion::{consistency_fusion, consistency_fusion_batch, existence_probabilities};
+
+    // LiDAR + camera simulator
+    #[pymodule_export]
+    use py::sim::SimScene;
 
     #[pymodule_init]
     fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {

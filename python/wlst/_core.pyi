@@ -15,6 +15,7 @@ _F32 = npt.NDArray[np.float32]
 _I64 = npt.NDArray[np.int64]
 
 __all__ = [
+    "SimScene",
     "__version__",
     "build_profile",
     "consistency_fusion",
@@ -90,3 +91,59 @@ def existence_probabilities(
     hull_mode: str = "hull",
     near: float = 0.1,
 ) -> tuple[_F32, _F32]: ...
+
+# LiDAR + camera simulator (rust/py/sim.rs); world frame, metres, ground near z = 0
+class SimScene:
+    def __new__(
+        cls,
+        parts: _ArrayLike,
+        part_object: _ArrayLike,
+        part_reflectivity: _ArrayLike,
+        part_color: _ArrayLike,
+        ground_heights: _ArrayLike,
+        ground_origin: tuple[float, float],
+        ground_cell: float,
+        ground_slope: tuple[float, float] = (0.0, 0.0),
+        ground_reflectivity: float = 0.2,
+        ground_color: tuple[float, float, float] = (0.35, 0.35, 0.35),
+    ) -> SimScene: ...
+    @property
+    def num_objects(self) -> int: ...
+    @property
+    def num_parts(self) -> int: ...
+    def ground_height(self, xy: _ArrayLike) -> npt.NDArray[np.float64]: ...
+    def cast_rays(
+        self, origins: _ArrayLike, dirs: _ArrayLike, max_t: float = 1e4
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int32], npt.NDArray[np.float64]]: ...
+    def lidar_scan(
+        self,
+        origin: _ArrayLike,
+        elevation_deg: _ArrayLike,
+        azimuth_steps: int,
+        *,
+        max_range: float,
+        min_range: float = 0.5,
+        range_noise: float = 0.0,
+        intensity_noise: float = 0.0,
+        dropout: float = 0.0,
+        min_intensity: float = 0.0,
+        seed: int = 0,
+        azimuth_offset_deg: float = 0.0,
+    ) -> tuple[_F32, npt.NDArray[np.int32], npt.NDArray[np.int32]]: ...
+    def render(
+        self,
+        centre: _ArrayLike,
+        pixel_to_ray: _ArrayLike,
+        width: int,
+        height: int,
+        render_width: int,
+        render_height: int,
+        max_depth: float = 250.0,
+    ) -> tuple[
+        npt.NDArray[np.uint8],
+        npt.NDArray[np.int32],
+        _I64,
+        _I64,
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+    ]: ...

@@ -43,6 +43,7 @@ def _register_demo(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -
 _REGISTRARS: list[str] = [
     "wlst.cli:_register_demo",
     "wlst.eval.cli:register",
+    "wlst.sim.cli:register",
 ]
 
 

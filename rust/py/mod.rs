@@ -5,4 +5,5 @@ pub mod arrays;
 pub mod errors;
 pub mod fusion;
 pub mod iou;
+pub mod sim;
 pub mod threads;
