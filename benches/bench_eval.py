@@ -9,7 +9,7 @@ per-frame reference of the devkit algorithm (tests/eval/kitti_devkit_reference.p
 overlaps) measured on a subset and scaled linearly. The official devkit itself needs numba
 and a CUDA GPU for its rotated IoU and is not run here.
 
-Usage: python benches/bench_eval.py [--frames 3769] [--seed 0] [--peer-frames 100] [--repeat 3]
+Usage: python benches/bench_eval.py [--frames 3769] [--seed 0] [--peer-frames 100] [--repeat 3] [--files]
 """
 
 from __future__ import annotations
@@ -78,6 +78,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--peer-frames", type=int, default=100, help="frames for the slow reference (0: skip)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--files", action="store_true", help="also time `wlst evaluate` on the set written as KITTI files")
     args = ap.parse_args()
     t0 = time.perf_counter()
     gt, pred = make_set(args.frames, args.seed)
@@ -94,6 +95,30 @@ def main() -> int:
     print(f"wlst.eval.kitti_eval: median {np.median(times):.2f} s, min {min(times):.2f} s over {args.repeat} runs")
     print(f"  Car 3d AP_R40 @0.7 easy/moderate/hard: "
           + ", ".join(f"{res.get('Car', 'standard', '3d', d):.2f}" for d in ("easy", "moderate", "hard")))
+    if args.files:
+        import tempfile
+
+        from wlst.cli import main as wlst_main
+        from wlst.eval import write_kitti_result_file
+
+        with tempfile.TemporaryDirectory() as tmp:
+            lab, det = Path(tmp) / "label_2", Path(tmp) / "pred"
+            lab.mkdir()
+            det.mkdir()
+            for g, p in zip(gt, pred):
+                lines = [f"{g.names[i]} {g.truncated[i]:.2f} {int(g.occluded[i])} {g.alpha[i]:.2f} "
+                         + " ".join(f"{v:.2f}" for v in (*g.bbox[i], *g.dimensions_hwl[i], *g.location[i], g.rotation_y[i]))
+                         for i in range(len(g))]
+                (lab / f"{g.frame_id}.txt").write_text("\n".join(lines) + "\n")
+                write_kitti_result_file(det / f"{p.frame_id}.txt", p)
+            t0 = time.perf_counter()
+            import contextlib
+            import io
+
+            with contextlib.redirect_stdout(io.StringIO()):
+                wlst_main(["evaluate", "--gt-labels", str(lab), "--pred", str(det)])
+            print(f"wlst evaluate on {args.frames} label + result files (read + evaluate): "
+                  f"{time.perf_counter() - t0:.2f} s")
     if args.peer_frames > 0:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "eval"))
         import kitti_devkit_reference as ref  # noqa: E402

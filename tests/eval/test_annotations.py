@@ -157,3 +157,20 @@ def test_lidar_boxes_to_kitti_bad_inputs() -> None:
         lidar_boxes_to_kitti(np.zeros((2, 7)), cam, scores=[1.0])
     with pytest.raises(InvalidInputError):
         lidar_boxes_to_kitti(np.zeros((2, 6)), cam)
+
+
+def test_fast_and_line_by_line_parsers_agree(shared_data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import wlst.eval.annotations as A
+
+    files = sorted((shared_data / "kitti" / "training" / "label_2").glob("*.txt"))
+    files += sorted((shared_data / "kitti" / "predictions_wjy199708").glob("*.txt"))
+    fast = [read_kitti_label_file(f) for f in files]
+    monkeypatch.setattr(A, "_parse_fast", lambda *args: None)
+    slow = [read_kitti_label_file(f) for f in files]
+    for a, b in zip(fast, slow):
+        assert a.names.tolist() == b.names.tolist() and a.frame_id == b.frame_id
+        for name in ("truncated", "occluded", "alpha", "bbox", "dimensions_hwl", "location", "rotation_y"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert (a.score is None) == (b.score is None)
+        if a.score is not None:
+            np.testing.assert_array_equal(a.score, b.score)

@@ -195,6 +195,9 @@ def read_kitti_label_file(path: str | os.PathLike[str], require_score: bool = Fa
         raise DataFormatError(p, "not a text file") from None
     except OSError as e:
         raise DataFormatError(p, f"cannot read: {e.strerror or e}") from None
+    fast = _parse_fast(text, require_score, p.stem)
+    if fast is not None:
+        return fast
     rows: list[list[float]] = []
     names: list[str] = []
     with_score: list[bool] = []
@@ -220,18 +223,38 @@ def read_kitti_label_file(path: str | os.PathLike[str], require_score: bool = Fa
         raise DataFormatError(p, "mixes lines with and without a score")
     has_score = require_score or (bool(rows) and all(with_score))
     a = np.asarray(rows, np.float64).reshape(-1, 15)
+    return _from_table(np.asarray(names, dtype=str).reshape(-1), a, has_score, p.stem)
+
+
+def _from_table(names: npt.NDArray[np.str_], a: F64, has_score: bool, frame_id: str) -> KittiAnnotations:
     return KittiAnnotations(
-        names=np.asarray(names, dtype=str).reshape(-1),
-        truncated=a[:, 0].copy(),
-        occluded=a[:, 1].astype(np.int64),
-        alpha=a[:, 2].copy(),
-        bbox=a[:, 3:7].copy(),
-        dimensions_hwl=a[:, 7:10].copy(),
-        location=a[:, 10:13].copy(),
-        rotation_y=a[:, 13].copy(),
-        score=a[:, 14].copy() if has_score else None,
-        frame_id=p.stem,
+        names=names, truncated=a[:, 0].copy(), occluded=a[:, 1].astype(np.int64), alpha=a[:, 2].copy(),
+        bbox=a[:, 3:7].copy(), dimensions_hwl=a[:, 7:10].copy(), location=a[:, 10:13].copy(),
+        rotation_y=a[:, 13].copy(), score=a[:, 14].copy() if has_score else None, frame_id=frame_id,
     )
+
+
+def _parse_fast(text: str, require_score: bool, frame_id: str) -> KittiAnnotations | None:
+    """Vectorised parse of a well-formed file; None when anything is off (the line-by-line
+    parser then finds the line and says what is wrong)."""
+    toks = [t for t in (ln.split() for ln in text.splitlines()) if t]
+    if not toks:
+        return None
+    n = len(toks[0])
+    if n not in (15, 16) or (require_score and n != 16) or any(len(t) != n for t in toks):
+        return None
+    try:
+        a = np.array([list(map(float, t[1:])) for t in toks], np.float64)
+    except ValueError:
+        return None
+    names = np.array([t[0] for t in toks], dtype=str)
+    if not np.isfinite(a).all() or (a[:, 1] != np.round(a[:, 1])).any():
+        return None
+    if ((a[:, 7:10] < 0).any(1) & (names != "DontCare")).any():
+        return None
+    if n == 15:
+        a = np.concatenate([a, np.zeros((len(a), 1))], 1)
+    return _from_table(names, a, n == 16, frame_id)
 
 
 def read_image_set(path: str | os.PathLike[str]) -> list[str]:
