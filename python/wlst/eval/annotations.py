@@ -69,7 +69,7 @@ class KittiLabelLike(Protocol):
     def score(self) -> npt.NDArray[np.floating] | None: ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KittiAnnotations:
     """The objects of one frame in KITTI label format (rectified camera frame, see the module
     docstring), one row per object in file order.

@@ -94,7 +94,7 @@ def _canonical_class(name: str) -> str:
     raise InvalidInputError(f"kitti_eval: unknown class {name!r}; expected one of {', '.join(CLASS_NAMES)}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KittiEvalResult:
     """The result of :func:`kitti_eval`.
 

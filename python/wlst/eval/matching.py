@@ -63,7 +63,7 @@ N_SAMPLE_PTS = 41
 NO_DETECTION = -10000000.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MatchInputs:
     """Everything one (class, difficulty, metric, min-overlap) evaluation needs, flattened
     over frames (objects of frame 0 first, file order inside a frame).

@@ -40,7 +40,7 @@ def _bin_label(lo: float, hi: float) -> str:
     return f"{lo:g}-{hi:g}"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RingEvalResult:
     """The result of :func:`ring_eval`.
 
