@@ -1,0 +1,223 @@
+"""Typed configuration of the autolabeler (model, source training, target fine-tuning).
+
+Values follow the paper's appendix and ``docs/REFERENCE.md`` (Autolabeler section); every
+field says where its default comes from. Configs round-trip through JSON with
+:func:`wlst.config.to_dict` / :func:`wlst.config.from_dict` and accept ``--set`` overrides
+(:func:`wlst.config.apply_overrides`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from wlst.errors import ConfigError
+
+__all__ = [
+    "AutolabelerConfig",
+    "AutolabelerTrainConfig",
+    "FinetuneConfig",
+    "StageLossWeights",
+    "TEMPLATES_LWH",
+]
+
+#: Size templates (length, width, height) in metres, from the paper's appendix.
+TEMPLATES_LWH: tuple[tuple[float, float, float], ...] = ((3.9, 1.6, 1.56), (4.7, 2.1, 1.7), (10.0, 2.6, 3.2))
+
+
+@dataclass(frozen=True)
+class StageLossWeights:
+    """Weights of one cascade stage's box loss ``L_box_i`` (appendix: ``w_{j,i}``).
+
+    ``L_box_i = centre * L_centre + heading_cls * L_h-cls + heading_reg * L_h-reg
+    + size_cls * L_s-cls + size_reg * L_s-reg``.
+    ``centre`` (Huber, delta 2, on the centre distance) is not written in the paper's formula
+    but in Frustum PointNets' losses that the paper adopts (REFERENCE.md). Frustum PointNets'
+    corner loss is not used: the paper's formula has none.
+    """
+
+    centre: float = 1.0
+    heading_cls: float = 1.0
+    heading_reg: float = 1.0
+    size_cls: float = 1.0
+    size_reg: float = 1.0
+
+
+@dataclass(frozen=True)
+class AutolabelerTrainConfig:
+    """Source pre-training (:meth:`Autolabeler.fit`).
+
+    Attributes:
+        seg_epochs: epochs of the segmentation phase (the paper pre-trains 100 epochs).
+        box_epochs: epochs of the box-net phase (segmentation frozen), 100 in the paper.
+        batch_size: frustums per step (REFERENCE: 128).
+        lr: Adam learning rate (paper: 1e-3).
+        weight_decay: Adam weight decay (REFERENCE: 1e-4).
+        lr_decay: factor applied every ``lr_decay_every`` epochs (REFERENCE: 0.7 every 5).
+        lr_decay_every: epochs between decays.
+        lr_floor: lower bound of the learning rate (REFERENCE: 1e-5).
+        object_scale_range: random object scaling per source frustum: the object (points in
+            its 3D box and the box) is scaled about its bottom centre by ``U(lo, hi)``;
+            ``(1, 1)`` disables it. The default is the REFERENCE ROS range of Waymo->KITTI.
+        box2d_jitter: each 2D box edge moves by ``U(-j, j)`` times the box width (x edges) or
+            height (y edges) before frustum extraction; 0 disables it.
+        min_box2d_height: source 2D boxes lower than this (pixels) are not trained on
+            (REFERENCE: Waymo boxes under 20 px dropped).
+        min_object_points: source frustums whose 3D box holds fewer points are skipped (the
+            source has 3D labels, so this leaks nothing; never applied to target frames).
+        frames_per_chunk: frames whose frustums are extracted and shuffled together; bounds the
+            memory (no dataset-wide frustum cache).
+        seed: seed of sampling, augmentation, shuffling and dropout (per epoch, so resuming at
+            an epoch boundary reproduces an uninterrupted run).
+        progress: show tqdm progress bars.
+    """
+
+    seg_epochs: int = 100
+    box_epochs: int = 100
+    batch_size: int = 128
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    lr_decay: float = 0.7
+    lr_decay_every: int = 5
+    lr_floor: float = 1e-5
+    object_scale_range: tuple[float, float] = (0.7, 0.95)
+    box2d_jitter: float = 0.05
+    min_box2d_height: float = 20.0
+    min_object_points: int = 1
+    frames_per_chunk: int = 64
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.seg_epochs < 0 or self.box_epochs < 0:
+            raise ConfigError("train: seg_epochs and box_epochs must be >= 0")
+        if self.batch_size < 2:
+            raise ConfigError("train.batch_size: must be >= 2 (batch normalisation)")
+        lo, hi = self.object_scale_range
+        if not (0 < lo <= hi):
+            raise ConfigError(f"train.object_scale_range: need 0 < lo <= hi, got {self.object_scale_range}")
+        if not (0 <= self.box2d_jitter < 0.5):
+            raise ConfigError("train.box2d_jitter: must be in [0, 0.5)")
+        if self.lr <= 0 or self.lr_decay_every < 1 or not (0 < self.lr_decay <= 1):
+            raise ConfigError("train: lr > 0, lr_decay in (0, 1], lr_decay_every >= 1 required")
+        if self.frames_per_chunk < 1:
+            raise ConfigError("train.frames_per_chunk: must be >= 1")
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Target re-training on pseudo-labels (:meth:`Autolabeler.finetune`).
+
+    Attributes:
+        seg_epochs: epochs of the segmentation refresh (REFERENCE: "a few", lr 1e-4).
+        seg_lr: learning rate of the refresh.
+        seg_min_score: a pseudo box is "confident" (its points become foreground labels of the
+            refresh) when its score is >= this (the released code's threshold, 0.6).
+        box_epochs: epochs of box-net re-training per call.
+        box_lr: Adam learning rate of the box nets (the caller may pass a per-round value).
+        match_iou2d: a 2D box is matched to the pseudo box whose projected bounding rectangle
+            has the highest IoU with it, if that IoU is >= this (one-to-one, greedy).
+        batch_size, weight_decay, box2d_jitter, frames_per_chunk, seed, progress: as in
+            :class:`AutolabelerTrainConfig`; object scaling is not applied on the target.
+    """
+
+    seg_epochs: int = 2
+    seg_lr: float = 1e-4
+    seg_min_score: float = 0.6
+    box_epochs: int = 5
+    box_lr: float = 1e-3
+    match_iou2d: float = 0.5
+    batch_size: int = 128
+    weight_decay: float = 1e-4
+    box2d_jitter: float = 0.05
+    frames_per_chunk: int = 64
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.seg_epochs < 0 or self.box_epochs < 0:
+            raise ConfigError("finetune: seg_epochs and box_epochs must be >= 0")
+        if self.batch_size < 2:
+            raise ConfigError("finetune.batch_size: must be >= 2 (batch normalisation)")
+        if not (0 <= self.match_iou2d <= 1):
+            raise ConfigError("finetune.match_iou2d: must be in [0, 1]")
+        if not (0 <= self.box2d_jitter < 0.5):
+            raise ConfigError("finetune.box2d_jitter: must be in [0, 0.5)")
+
+
+@dataclass(frozen=True)
+class AutolabelerConfig:
+    """The autolabeler model and its default training schedules.
+
+    Attributes:
+        num_points: points sampled per frustum (REFERENCE: 2048; with replacement when fewer).
+        num_mask_points: points gathered from the predicted foreground for the box nets (1024).
+        frustum_transform: rotate each frustum about z so the ray through its 2D box centre
+            points along +x (component analysis switch 1).
+        mask_transform: subtract the foreground centroid before the first box net and add it
+            back to its centre (switch 2).
+        cascade: run the second box net in the first box's frame (switch 3); off = one stage.
+        use_rgb: append the pixel colour (3 channels in [0, 1]) of each point's projection
+            (off by default; the released code uses it). Frames without an image get zeros.
+        classes: 2D-box class names that get a frustum (others are ignored).
+        min_depth: frustum near plane (metres along the camera's depth).
+        ray_depth: depth at which the 2D box centre is back-projected to define the ray.
+        num_heading_bins: heading classes (12).
+        templates: size templates (l, w, h), metres.
+        stage1, stage2: loss weights of the two box nets (appendix values).
+        box_weight: ``w`` in ``L = L_iou + w (L_box_1 + L_box_2)`` (2).
+        iou_weight: weight of the IoU-head BCE (1).
+        dropout: dropout before the last segmentation layer (0.5).
+        inference_batch_size: frustums per forward pass in :meth:`Autolabeler.label_frames`.
+        inference_bf16: run labelling in bfloat16 autocast (faster on CPUs with AVX512-BF16;
+            off by default so labels match the float32 training exactly).
+        seed: seed of the per-frame point sampling at inference (deterministic labels).
+        train, finetune: default schedules.
+    """
+
+    num_points: int = 2048
+    num_mask_points: int = 1024
+    frustum_transform: bool = True
+    mask_transform: bool = True
+    cascade: bool = True
+    use_rgb: bool = False
+    classes: tuple[str, ...] = ("Car",)
+    min_depth: float = 0.5
+    ray_depth: float = 100.0
+    num_heading_bins: int = 12
+    templates: tuple[tuple[float, float, float], ...] = TEMPLATES_LWH
+    stage1: StageLossWeights = field(default_factory=StageLossWeights)
+    stage2: StageLossWeights = field(
+        default_factory=lambda: StageLossWeights(heading_cls=0.1, heading_reg=1.0, size_cls=0.1, size_reg=1.0)
+    )
+    box_weight: float = 2.0
+    iou_weight: float = 1.0
+    dropout: float = 0.5
+    inference_batch_size: int = 128
+    inference_bf16: bool = False
+    seed: int = 0
+    train: AutolabelerTrainConfig = field(default_factory=AutolabelerTrainConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1 or self.num_mask_points < 1:
+            raise ConfigError("num_points and num_mask_points must be >= 1")
+        if self.num_heading_bins < 1:
+            raise ConfigError("num_heading_bins must be >= 1")
+        if not self.templates or any(len(t) != 3 or min(t) <= 0 for t in self.templates):
+            raise ConfigError("templates: need one or more positive (l, w, h) triples")
+        if self.min_depth < 0 or self.ray_depth <= 0:
+            raise ConfigError("min_depth must be >= 0 and ray_depth > 0")
+        if not (0 <= self.dropout < 1):
+            raise ConfigError("dropout must be in [0, 1)")
+        if self.inference_batch_size < 1:
+            raise ConfigError("inference_batch_size must be >= 1")
+
+    @property
+    def in_channels(self) -> int:
+        """Per-point input channels: xyz (+ rgb)."""
+        return 6 if self.use_rgb else 3
+
+    @property
+    def box_dim(self) -> int:
+        """Box-head outputs: 3 centre + 2 NH heading + 4 NS size (39 for 12 bins, 3 templates)."""
+        return 3 + 2 * self.num_heading_bins + 4 * len(self.templates)
