@@ -21,6 +21,11 @@ mod _core {
     // rotated IoU
     #[pymodule_export]
     use py::iou::{iou_3d, iou_bev, iou_sparse_pairs};
+    // NMS and points in boxes
+    #[pymodule_export]
+    use py::nms::{nms_bev, nms_bev_batched};
+    #[pymodule_export]
+    use py::points::{points_in_boxes, points_in_boxes_count};
     // consistency fusion
     #[pymodule_export]
     use py::fusion::{consistency_fusion, consistency_fusion_batch, existence_probabilities};

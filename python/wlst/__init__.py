@@ -16,6 +16,10 @@ from wlst._core import (
     iou_3d,
     iou_bev,
     iou_sparse_pairs,
+    nms_bev,
+    nms_bev_batched,
+    points_in_boxes,
+    points_in_boxes_count,
     set_num_threads,
 )
 from wlst.errors import (
@@ -39,5 +43,9 @@ __all__ = [
     "iou_3d",
     "iou_bev",
     "iou_sparse_pairs",
+    "nms_bev",
+    "nms_bev_batched",
+    "points_in_boxes",
+    "points_in_boxes_count",
     "set_num_threads",
 ]

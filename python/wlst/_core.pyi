@@ -25,6 +25,10 @@ __all__ = [
     "iou_3d",
     "iou_bev",
     "iou_sparse_pairs",
+    "nms_bev",
+    "nms_bev_batched",
+    "points_in_boxes",
+    "points_in_boxes_count",
     "set_num_threads",
 ]
 __version__: str
@@ -35,6 +39,21 @@ def get_num_threads() -> int: ...
 def iou_bev(a: _ArrayLike, b: _ArrayLike) -> _F32: ...
 def iou_3d(a: _ArrayLike, b: _ArrayLike) -> _F32: ...
 def iou_sparse_pairs(a: _ArrayLike, b: _ArrayLike, kind: str = "bev", min_iou: float = 0.0) -> tuple[_I64, _I64, _F32]: ...
+
+# NMS and points in boxes (rust/py/nms.rs, rust/py/points.rs)
+def nms_bev(
+    boxes: _ArrayLike, scores: _ArrayLike, iou_threshold: float, pre_max: int | None = None, post_max: int | None = None
+) -> _I64: ...
+def nms_bev_batched(
+    boxes: _ArrayLike,
+    scores: _ArrayLike,
+    labels: _ArrayLike,
+    iou_threshold: float,
+    pre_max: int | None = None,
+    post_max: int | None = None,
+) -> _I64: ...
+def points_in_boxes(points: _ArrayLike, boxes: _ArrayLike) -> npt.NDArray[np.int32]: ...
+def points_in_boxes_count(points: _ArrayLike, boxes: _ArrayLike) -> _I64: ...
 
 # consistency fusion (rust/py/fusion.rs); the typed wrapper is wlst.fusion
 _Fused = tuple[

@@ -10,4 +10,6 @@ pub mod boxes;
 pub mod fusion;
 pub mod hull;
 pub mod iou;
+pub mod nms;
+pub mod points;
 pub mod polygon;

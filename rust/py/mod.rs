@@ -5,5 +5,7 @@ pub mod arrays;
 pub mod errors;
 pub mod fusion;
 pub mod iou;
+pub mod nms;
+pub mod points;
 pub mod sim;
 pub mod threads;
