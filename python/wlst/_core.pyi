@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from typing import final
 
 _ArrayLike = npt.ArrayLike
 _F32 = npt.NDArray[np.float32]
@@ -112,6 +113,7 @@ def existence_probabilities(
 ) -> tuple[_F32, _F32]: ...
 
 # LiDAR + camera simulator (rust/py/sim.rs); world frame, metres, ground near z = 0
+@final
 class SimScene:
     def __new__(
         cls,
@@ -122,9 +124,9 @@ class SimScene:
         ground_heights: _ArrayLike,
         ground_origin: tuple[float, float],
         ground_cell: float,
-        ground_slope: tuple[float, float] = (0.0, 0.0),
+        ground_slope: tuple[float, float] = ...,  # (0.0, 0.0)
         ground_reflectivity: float = 0.2,
-        ground_color: tuple[float, float, float] = (0.35, 0.35, 0.35),
+        ground_color: tuple[float, float, float] = ...,  # (0.35, 0.35, 0.35)
     ) -> SimScene: ...
     @property
     def num_objects(self) -> int: ...

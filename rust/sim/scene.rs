@@ -308,7 +308,8 @@ impl Ground {
         };
         ta = ta.max(0.0);
         tb = tb.min(tmax);
-        if !(ta < tb) {
+        // (NaN-safe: a NaN bound means no interval.)
+        if ta.partial_cmp(&tb) != Some(std::cmp::Ordering::Less) {
             return None;
         }
         if self.f(ray, ta) < 0.0 {
@@ -558,9 +559,7 @@ impl Scene {
         let mut stack = [0u32; STACK];
         let mut sp = 0usize;
         let root = &self.bvh.nodes[0];
-        if slab(&root.min, &root.max, &ray.o, &inv, tbest).is_none() {
-            return None;
-        }
+        slab(&root.min, &root.max, &ray.o, &inv, tbest)?;
         stack[sp] = 0;
         sp += 1;
         while sp > 0 {
@@ -812,7 +811,7 @@ mod tests {
         let mut checked = 0;
         for _ in 0..300 {
             let o = [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(1.0..2.5)];
-            let az: f64 = rng.random_range(-3.14..3.14);
+            let az: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             // Mostly grazing rays, the hard case.
             let el: f64 = -rng.random_range(0.02..0.4);
             let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];

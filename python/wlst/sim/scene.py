@@ -163,7 +163,8 @@ def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tu
         mats += [cloth, cloth]
     elif name == "Tree":
         parts.append(_local_box(0.0, 0.0, 0.0, 0.55 * h, 0.35, 0.35))
-        parts.append(_local_box(0.0, 0.0, 0.5 * h, h, l, w))
+        # The canopy starts above the tallest vehicles (4 m), so it never enters a label box.
+        parts.append(_local_box(0.0, 0.0, max(0.5 * h, 4.1), h, l, w))
         mats += [((0.35, 0.25, 0.15), 0.3), ((0.15, 0.40, 0.12), 0.25)]
     else:
         mat = {
@@ -202,7 +203,10 @@ class _Placer:
         if check and not self.free(box):
             return False
         c, s = np.cos(yaw), np.sin(yaw)
-        gx, gy = np.meshgrid([-0.5, 0.0, 0.5], [-0.5, 0.0, 0.5])
+        # Ground under the footprint sampled every <= 0.25 m (the 1 m bilinear grid cannot
+        # rise more than a few mm between samples), so labelled boxes clear the ground.
+        gx, gy = np.meshgrid(np.linspace(-0.5, 0.5, max(2, int(np.ceil(l / 0.25)) + 1)),
+                             np.linspace(-0.5, 0.5, max(2, int(np.ceil(w / 0.25)) + 1)))
         fx, fy = (gx * l).ravel(), (gy * w).ravel()
         xy = np.stack([x + c * fx - s * fy, y + s * fx + c * fy], 1)
         g = self.ground.ground_height(xy)
@@ -339,7 +343,7 @@ def generate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
             x, y = world(s, side * (curb + sw - 0.5 * size[1]))
             pl.add("Bush", x, y, theta, size, sink=0.1)
         else:
-            size = (float(rng.uniform(2.5, 4.5)), float(rng.uniform(2.5, 4.5)), float(rng.uniform(5.0, 9.0)))
+            size = (float(rng.uniform(2.5, 4.5)), float(rng.uniform(2.5, 4.5)), float(rng.uniform(6.0, 10.0)))
             x, y = world(s, side * (curb + min(sw, 2.5) - 0.2))
             pl.add("Tree", x, y, float(rng.uniform(0, np.pi)), size, check=pl.free(np.array([x, y, 0, 0.4, 0.4, 1, 0])), sink=0.2)
 

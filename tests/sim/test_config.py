@@ -1,0 +1,87 @@
+"""The presets differ where the real domains differ; configs are typed and checked."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from wlst.errors import ConfigError
+from wlst.sim import (
+    KITTI_LIKE,
+    NUSCENES_LIKE,
+    NUSCENES_TO_KITTI,
+    PRESETS,
+    TASKS,
+    WAYMO_LIKE,
+    WAYMO_TO_KITTI,
+    WAYMO_TO_NUSCENES,
+    preset_by_name,
+    simulate_frame,
+    task_by_name,
+)
+
+
+def test_car_size_statistics_per_preset() -> None:
+    rng = np.random.default_rng(0)
+    want = {"waymo_like": (4.8, 2.1, 1.8), "kitti_like": (3.9, 1.6, 1.5), "nuscenes_like": (4.6, 1.9, 1.7)}
+    for p in PRESETS:
+        s = p.scene.car_size.sample(rng, 5000)
+        np.testing.assert_allclose(s.mean(0), want[p.name], atol=0.06)
+    # And in generated scenes (the sizes of the labelled Cars).
+    sizes = {}
+    for p in (WAYMO_LIKE, KITTI_LIKE):
+        f = simulate_frame(p, seed=1, index=0, render=False)
+        sizes[p.name] = f.boxes[f.names == "Car", 3:6].mean(0)
+    assert (sizes["waymo_like"] - sizes["kitti_like"] > np.array([0.6, 0.3, 0.15])).all()
+
+
+def test_sensors_per_preset() -> None:
+    assert len(WAYMO_LIKE.lidar.elevations()) == 64 and len(KITTI_LIKE.lidar.elevations()) == 64
+    assert len(NUSCENES_LIKE.lidar.elevations()) == 32
+    assert KITTI_LIKE.lidar.mount_height == 1.73 and NUSCENES_LIKE.lidar.mount_height == 1.84
+    assert (KITTI_LIKE.z_shift, NUSCENES_LIKE.z_shift, WAYMO_LIKE.z_shift) == (1.73, 1.84, 0.0)
+    assert KITTI_LIKE.lidar.elevations().max() == pytest.approx(2.0)
+    assert KITTI_LIKE.lidar.elevations().min() == pytest.approx(-24.8)
+    e = WAYMO_LIKE.lidar.elevations()
+    assert np.all(np.diff(e) < 0) and abs(np.diff(e)[0]) < abs(np.diff(e)[-1])  # denser at the top
+    assert KITTI_LIKE.layout == "kitti" and len(KITTI_LIKE.cameras) == 1 and KITTI_LIKE.cameras[0].index == 2
+    assert (KITTI_LIKE.cameras[0].width, KITTI_LIKE.cameras[0].height) == (1242, 375)
+    assert NUSCENES_LIKE.layout == "ring" and len(NUSCENES_LIKE.cameras) == 6
+    assert WAYMO_LIKE.layout == "ring" and len(WAYMO_LIKE.cameras) == 5
+    yaws = sorted(c.yaw_deg % 360 for c in NUSCENES_LIKE.cameras)
+    assert max(np.diff(yaws + [yaws[0] + 360])) <= 75  # the nuScenes-like ring covers 360 degrees
+
+
+def test_density_shift() -> None:
+    n = {p.name: len(simulate_frame(p, seed=2, index=0, render=False).points) for p in PRESETS}
+    assert n["nuscenes_like"] < 0.35 * n["waymo_like"]
+    assert n["nuscenes_like"] < 0.35 * n["kitti_like"]
+
+
+def test_tasks() -> None:
+    assert [t.name for t in TASKS] == ["waymo_like->kitti_like", "waymo_like->nuscenes_like", "nuscenes_like->kitti_like"]
+    assert WAYMO_TO_KITTI.source is WAYMO_LIKE and WAYMO_TO_KITTI.target is KITTI_LIKE
+    assert WAYMO_TO_NUSCENES.target is NUSCENES_LIKE and NUSCENES_TO_KITTI.source is NUSCENES_LIKE
+    assert task_by_name("waymo_like->nuscenes_like") is WAYMO_TO_NUSCENES
+    assert preset_by_name("kitti_like") is KITTI_LIKE
+    with pytest.raises(ConfigError, match="unknown preset"):
+        preset_by_name("carla")
+    with pytest.raises(ConfigError, match="unknown task"):
+        task_by_name("kitti->waymo")
+
+
+def test_checks_reject_bad_configs() -> None:
+    with pytest.raises(ConfigError, match="dropout"):
+        replace(KITTI_LIKE, lidar=replace(KITTI_LIKE.lidar, dropout=1.5)).check()
+    with pytest.raises(ConfigError, match="one camera"):
+        replace(KITTI_LIKE, cameras=NUSCENES_LIKE.cameras).check()
+    with pytest.raises(ConfigError, match="0..n-1"):
+        replace(NUSCENES_LIKE, cameras=NUSCENES_LIKE.cameras[1:]).check()
+    with pytest.raises(ConfigError, match="render_scale"):
+        replace(KITTI_LIKE, cameras=(replace(KITTI_LIKE.cameras[0], render_scale=0.0),)).check()
+    # An edited copy is a valid preset.
+    sparse = replace(KITTI_LIKE, name="kitti_32", lidar=replace(KITTI_LIKE.lidar, elevation_deg=(), beams=32))
+    sparse.check()
+    assert len(sparse.lidar.elevations()) == 32
