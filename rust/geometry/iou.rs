@@ -467,12 +467,12 @@ impl BoxIndex {
             let keys = &self.xmin_sorted[a..b];
             let lo = r[0] - self.strip_max_w[s] * (1.0 + WINDOW_SLACK) - slack_x;
             let start = a + keys.partition_point(|&x| x <= lo);
-            let end = (a + keys.partition_point(|&x| x < r[2] + slack_x)).max(start);
-            self.scan(start, end, r, z0, z1, &mut f);
+            self.scan(start, b, r, z0, z1, &mut f);
         }
     }
 
-    /// Exact AABB (and z) test over `start..end` of the sorted arrays.
+    /// Exact AABB (and z) test from `start` up to `end` of the sorted arrays, stopping at
+    /// the first block past the query's xmax (xmin is sorted within a strip).
     #[inline(always)]
     fn scan(&self, start: usize, end: usize, r: [f64; 4], z0: f64, z1: f64, f: &mut impl FnMut(usize)) {
         // Blocks of 8: a branch-free mask first (vectorisable), then the set bits.
@@ -500,6 +500,9 @@ impl BoxIndex {
                 let t = mask.trailing_zeros() as usize;
                 mask &= mask - 1;
                 f(self.order[k + t] as usize);
+            }
+            if xmin[len - 1] >= r[2] {
+                break;
             }
             k += len;
         }
