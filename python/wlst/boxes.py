@@ -30,7 +30,12 @@ Dataset conventions converted here (nowhere else):
   :func:`lidar_to_kitti_camera` convert with the frame's ``R0_rect`` and
   ``Tr_velo_to_cam``; heading = ``-(ry + pi/2)`` (the OpenPCDet convention, exact inverse).
 * nuScenes / mmdet3d LiDAR boxes ``(x, y, z_centre, l, w, h, yaw)``: already this
-  convention.
+  convention. nuScenes devkit boxes (centre, ``wlh``, quaternion):
+  :func:`nuscenes_to_lidar` / :func:`lidar_to_nuscenes`; bottom-centred mmdet3d boxes:
+  :func:`box_bottom_to_centre`; rigid frame changes: :func:`transform_boxes`.
+* Waymo ``label.box`` (centre, length, width, height, heading): :func:`waymo_to_lidar` /
+  :func:`lidar_to_waymo`.
+* KITTI camera-aligned LiDAR frame (exact for KITTI labels): :func:`kitti_camera_aligned_frame`.
 * Unified ground frame: each dataset's points and boxes are shifted by ``+z_shift``
   (KITTI 1.6 m, nuScenes 1.8 m, Waymo 0) so that the ground is near z = 0;
   :func:`shift_z` applies and undoes it.
@@ -56,6 +61,15 @@ __all__ = [
     "project_points",
     "shift_z",
     "GROUND_SHIFT",
+    "kitti_alpha",
+    "kitti_camera_aligned_frame",
+    "box_bottom_to_centre",
+    "box_centre_to_bottom",
+    "transform_boxes",
+    "nuscenes_to_lidar",
+    "lidar_to_nuscenes",
+    "waymo_to_lidar",
+    "lidar_to_waymo",
 ]
 
 BOX_DIM = 7
@@ -220,3 +234,143 @@ def shift_z(arr: npt.ArrayLike, dz: float) -> npt.NDArray[np.floating]:
         raise InvalidInputError(f"shift_z: expected (N, >=3), got {a.shape}")
     a[:, 2] += dz
     return a
+
+
+def kitti_alpha(location: npt.ArrayLike, rotation_y: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """KITTI observation angle ``alpha = ry - atan2(x, z)`` of camera-frame boxes, in ``[-pi, pi)``.
+
+    ``location`` (N, 3) in the rectified camera frame (any point on the box's vertical axis),
+    ``rotation_y`` (N,).
+    """
+    loc = np.asarray(location, dtype=np.float64).reshape(-1, 3)
+    ry = np.asarray(rotation_y, dtype=np.float64).reshape(-1)
+    if len(loc) != len(ry):
+        raise InvalidInputError("kitti_alpha: location and rotation_y lengths differ")
+    return np.asarray(wrap_angle(ry - np.arctan2(loc[:, 0], loc[:, 2])), dtype=np.float64)
+
+
+def kitti_camera_aligned_frame(r0_rect: npt.ArrayLike, tr_velo_to_cam: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The camera-aligned LiDAR frame of a KITTI calib: ``(velo_to_aligned, aligned_to_rect)``, 4x4 each.
+
+    KITTI boxes are upright in the **rectified camera** frame (``ry`` turns about camera +y),
+    and the velodyne's z axis is tilted against camera -y by about 0.85 degrees, so an upright
+    LiDAR box (:func:`kitti_camera_to_lidar` with the raw calib) is only approximately the
+    labelled box (its bottom edges move by ~6 cm on a car and the points counted in it change
+    by ~1 %). The aligned frame has its origin at the velodyne and its axes along the
+    rectified camera's ``(+z, -x, -y)`` (forward, left, up): a rigid transform of the
+    camera frame, so KITTI labels convert to it **exactly** — pass ``aligned_to_rect`` as
+    ``(r0_rect=eye(3), tr_velo_to_cam=aligned_to_rect[:3])`` to
+    :func:`kitti_camera_to_lidar` / :func:`lidar_to_kitti_camera`.
+
+    Points: ``p_aligned = velo_to_aligned @ [p_velo, 1]``.
+    """
+    m = velo_to_rect(r0_rect, tr_velo_to_cam)
+    a = np.eye(4)
+    a[:3, :3] = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    a[:3, 3] = m[:3, 3]  # the velodyne origin, in rect coordinates
+    inv_a = np.eye(4)
+    inv_a[:3, :3] = a[:3, :3].T
+    inv_a[:3, 3] = -a[:3, :3].T @ a[:3, 3]
+    return inv_a @ m, a
+
+
+def box_bottom_to_centre(boxes: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Bottom-centred ``(N, 7)`` boxes (mmdet3d ``LiDARInstance3DBoxes``, Waymo info
+    ``bbox_3d``) -> this module's centred boxes (``z += dz / 2``)."""
+    b = as_boxes(boxes).copy()
+    b[:, 2] += b[:, 5] / 2
+    return b
+
+
+def box_centre_to_bottom(boxes: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Inverse of :func:`box_bottom_to_centre` (``z -= dz / 2``)."""
+    b = as_boxes(boxes).copy()
+    b[:, 2] -= b[:, 5] / 2
+    return b
+
+
+def transform_boxes(boxes: npt.ArrayLike, matrix: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Apply a rigid 4x4 transform (frame A -> frame B) to ``(N, 7)`` boxes of frame A.
+
+    Centres are transformed; the heading turns by the yaw of the transform's rotation
+    (measured on the box's heading vector, so it stays exact for rotations about z, e.g.
+    ego -> global or sensor -> ego poses; roll and pitch are dropped, boxes stay upright).
+    Sizes are unchanged.
+    """
+    b = as_boxes(boxes)
+    t = _check_matrix(matrix, (4, 4), "matrix")
+    out = b.copy()
+    out[:, :3] = b[:, :3] @ t[:3, :3].T + t[:3, 3]
+    d = np.stack([np.cos(b[:, 6]), np.sin(b[:, 6]), np.zeros(len(b))], 1) @ t[:3, :3].T
+    out[:, 6] = np.arctan2(d[:, 1], d[:, 0])
+    return out
+
+
+def _quat_wxyz(q: npt.ArrayLike, n: int) -> npt.NDArray[np.float64]:
+    a = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    if len(a) != n:
+        raise InvalidInputError(f"argument 'rotation': expected ({n}, 4) quaternions, got {a.shape}")
+    norm = np.linalg.norm(a, axis=1)
+    if not np.isfinite(a).all() or (norm < 1e-12).any():
+        raise InvalidInputError("argument 'rotation': quaternions must be finite and non-zero")
+    return a / norm[:, None]
+
+
+def nuscenes_to_lidar(center: npt.ArrayLike, wlh: npt.ArrayLike, rotation: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """nuScenes devkit boxes (``Box.center``, ``Box.wlh``, ``Box.orientation``) -> ``(N, 7)``.
+
+    ``center`` (N, 3) box centre (already in the wanted frame, e.g. after the devkit's
+    ``box.translate/rotate`` into the LiDAR frame), ``wlh`` (N, 3) width, length, height
+    (the devkit's order), ``rotation`` (N, 4) quaternions ``(w, x, y, z)``; the heading is the
+    quaternion's yaw. (mmdet3d's nuScenes info ``bbox_3d`` ``[x, y, z, l, w, h, yaw]`` is
+    already this module's convention.)
+    """
+    c = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    s = np.asarray(wlh, dtype=np.float64).reshape(-1, 3)
+    if len(c) != len(s):
+        raise InvalidInputError("nuscenes_to_lidar: center and wlh lengths differ")
+    q = _quat_wxyz(rotation, len(c))
+    w, x, y, z = q.T
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    out = np.empty((len(c), 7))
+    out[:, :3] = c
+    out[:, 3] = s[:, 1]
+    out[:, 4] = s[:, 0]
+    out[:, 5] = s[:, 2]
+    out[:, 6] = yaw
+    return np.asarray(as_boxes(out, "boxes"), dtype=np.float64)
+
+
+def lidar_to_nuscenes(boxes: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(N, 7)`` boxes -> nuScenes ``(center (N, 3), wlh (N, 3), rotation (N, 4) wxyz)``.
+
+    Inverse of :func:`nuscenes_to_lidar` (the quaternion is a pure yaw rotation).
+    """
+    b = as_boxes(boxes)
+    wlh = np.stack([b[:, 4], b[:, 3], b[:, 5]], 1)
+    half = b[:, 6] / 2
+    q = np.stack([np.cos(half), np.zeros(len(b)), np.zeros(len(b)), np.sin(half)], 1)
+    return b[:, :3].copy(), wlh, q
+
+
+def waymo_to_lidar(center: npt.ArrayLike, lwh: npt.ArrayLike, heading: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Waymo Open Dataset ``label.box`` fields -> ``(N, 7)`` boxes.
+
+    ``center`` (N, 3) ``center_x, center_y, center_z`` in the vehicle frame (box centre),
+    ``lwh`` (N, 3) ``length, width, height``, ``heading`` (N,) radians CCW from +x: the
+    same convention, checked and stacked. Waymo labels in KITTI format (``label_k``) are
+    camera-frame KITTI lines: use :func:`kitti_camera_to_lidar`.
+    """
+    c = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    s = np.asarray(lwh, dtype=np.float64).reshape(-1, 3)
+    h = np.asarray(heading, dtype=np.float64).reshape(-1)
+    if not (len(c) == len(s) == len(h)):
+        raise InvalidInputError("waymo_to_lidar: center, lwh and heading lengths differ")
+    return np.asarray(as_boxes(np.concatenate([c, s, h[:, None]], 1), "boxes"), dtype=np.float64)
+
+
+def lidar_to_waymo(boxes: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(N, 7)`` boxes -> Waymo ``(center (N, 3), lwh (N, 3), heading (N,))``, heading wrapped
+    to ``[-pi, pi)`` (Waymo's range)."""
+    b = as_boxes(boxes)
+    return b[:, :3].copy(), b[:, 3:6].copy(), np.asarray(wrap_angle(b[:, 6]), dtype=np.float64)
