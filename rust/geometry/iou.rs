@@ -317,6 +317,8 @@ pub struct BoxIndex {
     ymax_sorted: Vec<f64>,
     z0_sorted: Vec<f64>,
     z1_sorted: Vec<f64>,
+    /// BEV area `dx * dy` in `order` order (for the overlap-area bound of NMS queries).
+    area_sorted: Vec<f64>,
     /// `strip_start[s]..strip_start[s + 1]` is strip `s` in `order`.
     strip_start: Vec<usize>,
     /// Widest AABB (x) per strip.
@@ -353,11 +355,10 @@ impl BoxIndex {
         let n_strips = ((range * inv_strip).floor() as usize).saturating_add(1).min(n / 4 + 2);
         let strip_of = |ymin: f64| -> usize { (((ymin - y0) * inv_strip).floor().max(0.0) as usize).min(n_strips - 1) };
         let strip: Vec<usize> = aabb.iter().map(|r| strip_of(r[1])).collect();
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.sort_by(|&i, &j| {
-            let (i, j) = (i as usize, j as usize);
-            strip[i].cmp(&strip[j]).then(aabb[i][0].total_cmp(&aabb[j][0]))
-        });
+        // Sort (strip, xmin, index) keys directly (the index makes the order deterministic).
+        let mut keys: Vec<(u32, f64, u32)> = (0..n).map(|i| (strip[i] as u32, aabb[i][0], i as u32)).collect();
+        keys.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let order: Vec<u32> = keys.into_iter().map(|k| k.2).collect();
         let mut strip_start = vec![0usize; n_strips + 1];
         let mut strip_max_w = vec![0.0f64; n_strips];
         for &i in &order {
@@ -375,6 +376,7 @@ impl BoxIndex {
         let ymax_sorted = col(&|i| aabb[i][3]);
         let z0_sorted = col(&|i| boxes[i].z0);
         let z1_sorted = col(&|i| boxes[i].z1);
+        let area_sorted = col(&|i| boxes[i].area);
         let mut pos = vec![0u32; n];
         for (k, &i) in order.iter().enumerate() {
             pos[i as usize] = k as u32;
@@ -388,6 +390,7 @@ impl BoxIndex {
             ymax_sorted,
             z0_sorted,
             z1_sorted,
+            area_sorted,
             strip_start,
             strip_max_w,
             y0: if n > 0 { y0 } else { 0.0 },
@@ -436,7 +439,24 @@ impl BoxIndex {
     /// (and whose z-interval strictly overlaps `z`, when given). Order of `j` is
     /// unspecified (but deterministic).
     #[inline]
-    pub fn for_each_candidate(&self, r: [f64; 4], z: Option<[f64; 2]>, mut f: impl FnMut(usize)) {
+    pub fn for_each_candidate(&self, r: [f64; 4], z: Option<[f64; 2]>, f: impl FnMut(usize)) {
+        self.for_each_overlap_candidate(r, z, 0.0, 0.0, f)
+    }
+
+    /// Like [`BoxIndex::for_each_candidate`], but only boxes `j` whose AABB overlap area
+    /// with `r` is at least `frac * (area + area_j)` (`area_j` = `dx * dy` of box `j`).
+    /// The rotated intersection is inside both AABBs, so with
+    /// `frac = t / (1 + t)` (less a safety margin) this keeps every box that can have BEV
+    /// IoU > `t` with a box of BEV area `area` inside `r` (used by NMS).
+    #[inline]
+    pub fn for_each_overlap_candidate(
+        &self,
+        r: [f64; 4],
+        z: Option<[f64; 2]>,
+        area: f64,
+        frac: f64,
+        mut f: impl FnMut(usize),
+    ) {
         let n_strips = self.strip_max_w.len();
         if n_strips == 0 || self.boxes.is_empty() {
             return;
@@ -467,14 +487,16 @@ impl BoxIndex {
             let keys = &self.xmin_sorted[a..b];
             let lo = r[0] - self.strip_max_w[s] * (1.0 + WINDOW_SLACK) - slack_x;
             let start = a + keys.partition_point(|&x| x <= lo);
-            self.scan(start, b, r, z0, z1, &mut f);
+            self.scan(start, b, r, [z0, z1], [area, frac], &mut f);
         }
     }
 
     /// Exact AABB (and z) test from `start` up to `end` of the sorted arrays, stopping at
     /// the first block past the query's xmax (xmin is sorted within a strip).
     #[inline(always)]
-    fn scan(&self, start: usize, end: usize, r: [f64; 4], z0: f64, z1: f64, f: &mut impl FnMut(usize)) {
+    fn scan(&self, start: usize, end: usize, r: [f64; 4], z: [f64; 2], bound: [f64; 2], f: &mut impl FnMut(usize)) {
+        let (z0, z1) = (z[0], z[1]);
+        let (area, frac) = (bound[0], bound[1]);
         // Blocks of 8: a branch-free mask first (vectorisable), then the set bits.
         const BLOCK: usize = 8;
         let mut k = start;
@@ -486,14 +508,18 @@ impl BoxIndex {
             let ymax = &self.ymax_sorted[k..k + len];
             let bz0 = &self.z0_sorted[k..k + len];
             let bz1 = &self.z1_sorted[k..k + len];
+            let ar = &self.area_sorted[k..k + len];
             let mut mask = 0u32;
             for t in 0..len {
+                let iw = xmax[t].min(r[2]) - xmin[t].max(r[0]);
+                let ih = ymax[t].min(r[3]) - ymin[t].max(r[1]);
                 let hit = (xmin[t] < r[2])
                     & (xmax[t] > r[0])
                     & (ymin[t] < r[3])
                     & (ymax[t] > r[1])
                     & (bz1[t] > z0)
-                    & (bz0[t] < z1);
+                    & (bz0[t] < z1)
+                    & (iw * ih >= frac * (area + ar[t]));
                 mask |= (hit as u32) << t;
             }
             while mask != 0 {
@@ -734,6 +760,30 @@ mod tests {
                 assert_eq!(got, want, "n={n} spread={spread}");
             }
         }
+    }
+
+    #[test]
+    fn overlap_candidates_keep_every_pair_above_threshold() {
+        let mut rng = Rng(11);
+        let boxes: Vec<f64> = (0..600).flat_map(|_| random_box(&mut rng, 6.0, 5.0)).collect();
+        let index = BoxIndex::new(&boxes);
+        let pb = PairBox::from_rows(&boxes);
+        let mut pruned = 0;
+        for t in [0.1, 0.5, 0.7] {
+            for a in pb.iter().take(200) {
+                let mut got = vec![];
+                index.for_each_overlap_candidate(a.aabb(), None, a.area, t / (1.0 + t) * (1.0 - 1e-6), |j| got.push(j));
+                let mut all = vec![];
+                index.for_each_candidate(a.aabb(), None, |j| all.push(j));
+                pruned += all.len() - got.len();
+                for (j, b) in pb.iter().enumerate() {
+                    if iou_prepared(a, b, IouKind::Bev) > t {
+                        assert!(got.contains(&j));
+                    }
+                }
+            }
+        }
+        assert!(pruned > 1000);
     }
 
     #[test]

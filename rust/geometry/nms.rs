@@ -11,9 +11,10 @@
 //! - zero-size boxes have IoU 0 with everything, so they never suppress or get suppressed.
 //!
 //! Speed: the candidates of a kept box come from the sort-and-sweep [`BoxIndex`] of
-//! `iou.rs` (AABB rejection before any clipping), and exact upper bounds (the area ratio,
-//! then each box's overlap with the other's bounding rectangle in its frame) skip the
-//! clip for pairs that cannot exceed the threshold. The greedy pass
+//! `iou.rs` (AABB rejection before any clipping, including the bound "AABB overlap area
+//! must reach t (A + B) / (1 + t)"), and exact upper bounds (the area ratio, then each
+//! box's overlap with the other's bounding rectangle in its frame) skip the clip for pairs
+//! that cannot exceed the threshold. The greedy pass
 //! itself is sequential (each decision depends on the previous ones); preparation and the
 //! per-class runs of [`nms_bev_batched`] are parallel.
 
@@ -64,10 +65,17 @@ fn check_inputs(boxes: &[f64], scores: &[f64], params: &NmsParams) -> GeomResult
 
 /// Indices `0..n` in descending score order, ties by ascending index.
 fn score_order(scores: &[f64]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..scores.len()).collect();
-    // Stable sort; partial_cmp treats -0.0 == 0.0 (finite scores were checked).
-    order.par_sort_by(|&i, &j| scores[j].partial_cmp(&scores[i]).unwrap_or(std::cmp::Ordering::Equal));
-    order
+    // (score, index) keys sorted directly: the index tie-break makes the unstable sort
+    // deterministic and equal to a stable one. partial_cmp treats -0.0 == 0.0 (finite
+    // scores were checked).
+    let mut keys: Vec<(f64, u32)> = scores.iter().enumerate().map(|(i, &s)| (s, i as u32)).collect();
+    let cmp = |a: &(f64, u32), b: &(f64, u32)| b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1));
+    if keys.len() > 1 << 16 {
+        keys.par_sort_unstable_by(cmp);
+    } else {
+        keys.sort_unstable_by(cmp);
+    }
+    keys.into_iter().map(|k| k.1 as usize).collect()
 }
 
 /// Greedy NMS over `ranked` (prepared boxes already in visiting order). Returns the kept
@@ -98,7 +106,9 @@ fn greedy(ranked: Vec<PairBox>, iou_threshold: f64, post_max: Option<usize>) -> 
             continue;
         }
         hits.clear();
-        index.for_each_candidate(a.aabb(), None, |j| {
+        // Only boxes whose AABB overlap could give IoU > t: inter > t (A + B) / (1 + t).
+        let frac = iou_threshold / (1.0 + iou_threshold) * (1.0 - BOUND_MARGIN);
+        index.for_each_overlap_candidate(a.aabb(), None, a.area, frac, |j| {
             let b = index.prepared(j);
             // IoU <= min(area) / max(area): skip pairs that cannot pass the threshold.
             if a.area.min(b.area) <= bound * a.area.max(b.area) {
