@@ -112,6 +112,14 @@ def test_paired_iou_bad_rows_give_zero_and_empty_is_empty() -> None:
 # ------------------------------------------------------------------ frustums
 
 
+def _in_box(xyz: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Independent reference: strictly inside ``box`` in its own frame."""
+    d = np.asarray(xyz, np.float64)[:, :3] - box[:3]
+    c, s = np.cos(box[6]), np.sin(box[6])
+    lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    return (np.abs(lx) < box[3] / 2) & (np.abs(ly) < box[4] / 2) & (np.abs(d[:, 2]) < box[5] / 2)
+
+
 def _numpy_frustum(frame: Frame, k: int, min_depth: float) -> np.ndarray:
     """Independent reference: indices of points projecting into 2D box k (half-open)."""
     m = frame.cameras[int(frame.box2d_camera[k])].lidar_to_image
@@ -168,7 +176,7 @@ def test_extract_matches_numpy_reference(frames: list[Frame]) -> None:
         gt = f.boxes3d[f.box2d_to_box3d[fs.box2d_index[j]]]
         np.testing.assert_allclose(box[:6], gt[:6], atol=1e-9)
         assert abs((box[6] - gt[6] + np.pi) % (2 * np.pi) - np.pi) < 1e-9
-        np.testing.assert_array_equal(fs.labels[j], points_in_box(back[:, :3], gt))
+        np.testing.assert_array_equal(fs.labels[j], _in_box(back[:, :3], gt))
         assert fs.labels[j].any()
 
 
@@ -187,13 +195,14 @@ def test_scale_object_about_bottom_centre() -> None:
     inside_pts = box_corners(box[None])[0] * 0.98 + box[:3] * 0.02
     outside = rng.uniform(-3, 3, (400, 3)) + box[:3]
     xyz = np.concatenate([inside_pts, outside])
-    inside = points_in_box(xyz, box)
+    inside = _in_box(xyz, box)
+    np.testing.assert_array_equal(points_in_box(xyz, box), inside)
     for s in (0.8, 1.2):
         out, ins, nb = scale_object(xyz, inside, box, s)
         assert nb[2] - nb[5] / 2 == pytest.approx(box[2] - box[5] / 2)  # stays on the ground
         np.testing.assert_allclose(nb[3:6], box[3:6] * s)
-        assert points_in_box(out[ins], nb).all()
-        assert not points_in_box(out[~ins], nb).any()  # newly covered background removed
+        assert _in_box(out[ins], nb).all()
+        assert not _in_box(out[~ins], nb).any()  # newly covered background removed
         assert ins.sum() == inside.sum()
 
 
@@ -473,4 +482,4 @@ def test_synthetic_frame_is_consistent() -> None:
     f = synthetic_frame(np.random.default_rng(0), num_cars=3)
     assert len(f.boxes2d) >= 1 and (f.box2d_to_box3d >= 0).all()
     for k, j in enumerate(f.box2d_to_box3d):
-        assert points_in_box(f.points[_numpy_frustum(f, k, 0.5), :3], f.boxes3d[j]).sum() > 10
+        assert _in_box(f.points[_numpy_frustum(f, k, 0.5)], f.boxes3d[j]).sum() > 10

@@ -86,6 +86,9 @@ def test_resume_equals_uninterrupted(frames: list, tmp_path, monkeypatch: pytest
     # resuming a finished run does nothing
     again = Autolabeler(CFG).fit(frames, checkpoint_dir=tmp_path / "b", resume=True)
     assert len(again) == len(ref_logs)
+    # another model cannot resume from it
+    with pytest.raises(CheckpointError, match="cascade"):
+        Autolabeler(replace(CFG, cascade=False)).fit(frames, checkpoint_dir=tmp_path / "b", resume=True)
     # the checkpoint loads as a model
     loaded = Autolabeler.load(tmp_path / "b" / CHECKPOINT_NAME)
     a, b = loaded.label(frames[0]), fresh.label(frames[0])

@@ -155,13 +155,9 @@ def _to_frustum_boxes(boxes: np.ndarray, rot: np.ndarray) -> np.ndarray:
 
 
 def points_in_box(xyz: npt.NDArray[np.floating], box: npt.ArrayLike) -> npt.NDArray[np.bool_]:
-    """(P,) mask of points ``xyz`` (P, 3) inside one box (7,) (faces included)."""
-    bx = np.asarray(box, np.float64)
-    d = np.asarray(xyz, np.float64)[:, :3] - bx[:3]
-    c, s = np.cos(bx[6]), np.sin(bx[6])
-    lx = c * d[:, 0] + s * d[:, 1]
-    ly = -s * d[:, 0] + c * d[:, 1]
-    return (np.abs(lx) <= bx[3] / 2) & (np.abs(ly) <= bx[4] / 2) & (np.abs(d[:, 2]) <= bx[5] / 2)
+    """(P,) mask of points ``xyz`` (P, >=3) strictly inside one box (7,)
+    (:func:`wlst._core.points_in_boxes`' rule)."""
+    return _core.points_in_boxes(np.ascontiguousarray(xyz, np.float64)[:, :3], np.asarray(box, np.float64).reshape(1, 7)) >= 0
 
 
 def scale_object(

@@ -48,6 +48,9 @@ __all__ = ["AutolabelResult", "Autolabeler", "EpochLog", "match_pseudo_boxes"]
 CHECKPOINT_NAME = "autolabeler.safetensors"
 CONFIG_NAME = "autolabeler.json"
 _PHASES = ("seg", "box")
+#: Config fields that change the networks or their inputs: a checkpoint resumes only if equal.
+_ARCH_KEYS = ("num_points", "num_mask_points", "frustum_transform", "mask_transform", "cascade", "use_rgb",
+              "classes", "min_depth", "ray_depth", "num_heading_bins", "templates")
 
 
 @dataclass(frozen=True)
@@ -110,9 +113,7 @@ class _WeakFrames(Sequence[Frame]):
     def __len__(self) -> int:
         return len(self._frames)
 
-    def __getitem__(self, i):  # type: ignore[no-untyped-def, override]
-        if isinstance(i, slice):
-            return [self[j] for j in range(*i.indices(len(self)))]
+    def __getitem__(self, i: int) -> Frame:  # type: ignore[override]
         return self._frames[i].without_3d_labels()
 
 
@@ -291,8 +292,9 @@ class Autolabeler:
         else:
             self.net.seg.eval()
             params = [p for n, p in self.net.named_parameters() if not n.startswith("seg.")]
-        for n, p in self.net.named_parameters():
-            p.requires_grad_(any(p is q for q in params))
+        ids = {id(p) for p in params}
+        for p in self.net.parameters():
+            p.requires_grad_(id(p) in ids)
         return params
 
     def _run_epoch(
@@ -392,6 +394,11 @@ class Autolabeler:
             atomic_write_json(ck_path.with_suffix(".json"), to_dict(self.config))
             if resume and ck_path.exists():
                 ck = load_checkpoint(ck_path)
+                theirs = ck.meta.get("config", {})
+                ours = to_dict(self.config)
+                diff = [k for k in _ARCH_KEYS if theirs.get(k) != ours.get(k)]
+                if ck.meta.get("kind") != "autolabeler" or diff:
+                    raise CheckpointError(f"{ck_path}: cannot resume, the checkpoint's model differs in {diff or 'kind'}")
                 self.net.load_state_dict(ck.model_state)
                 done = {str(k): int(v) for k, v in ck.meta.get("done", {}).items()}
                 history = [EpochLog(**h) for h in ck.meta.get("history", [])]
