@@ -171,22 +171,7 @@ def _set_path(obj: Any, path: list[str], value: Any, full: str) -> Any:
 
 
 def save_json_atomic(path: str | Path, data: Any) -> None:
-    """Write JSON to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
-    import os
-    import tempfile
+    """Write JSON to ``path`` atomically (see :mod:`wlst.atomic`)."""
+    from wlst.atomic import atomic_write_json
 
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, sort_keys=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write_json(path, data)

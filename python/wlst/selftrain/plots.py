@@ -29,6 +29,31 @@ def _plt() -> Any:
     return plt
 
 
+def _two_panel(series: dict[str, list[tuple[int, float, float]]], path: str | Path, xlabel: str,
+               ylabels: tuple[str, str], title: str) -> Path:
+    """Draw ``series`` (key -> [(x, left value, right value)]) as two line panels."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
+    for key, pts in sorted(series.items()):
+        pts = sorted(pts)
+        xs = [p[0] for p in pts]
+        axes[0].plot(xs, [p[1] for p in pts], marker="o", label=key)
+        axes[1].plot(xs, [p[2] for p in pts], marker="o", label=key)
+    for ax, name in zip(axes, ylabels):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p)
+    plt.close(fig)
+    return p
+
+
 def plot_ap_over_epochs(records: Iterable[Mapping[str, Any]], path: str | Path, title: str = "") -> Path | None:
     """AP_BEV and AP_3D (R40 @0.7) over self-training epochs, one line per method.
 
@@ -40,26 +65,7 @@ def plot_ap_over_epochs(records: Iterable[Mapping[str, Any]], path: str | Path, 
             series[str(r["method"])].append((int(r["epoch"]), float(r["ap_bev"]), float(r["ap_3d"])))
     if not series:
         return None
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
-    for method, pts in sorted(series.items()):
-        pts.sort()
-        ep = [p[0] for p in pts]
-        axes[0].plot(ep, [p[1] for p in pts], marker="o", label=method)
-        axes[1].plot(ep, [p[2] for p in pts], marker="o", label=method)
-    for ax, name in zip(axes, ("AP_BEV", "AP_3D")):
-        ax.set_xlabel("epoch")
-        ax.set_ylabel(f"{name} R40 @0.7 (%)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p)
-    plt.close(fig)
-    return p
+    return _two_panel(series, path, "epoch", ("AP_BEV R40 @0.7 (%)", "AP_3D R40 @0.7 (%)"), title)
 
 
 def plot_pseudo_label_quality(records: Iterable[Mapping[str, Any]], path: str | Path, title: str = "") -> Path | None:
@@ -71,23 +77,4 @@ def plot_pseudo_label_quality(records: Iterable[Mapping[str, Any]], path: str | 
             series[key].append((int(r["round"]), float(r["recall"]), float(r["precision"])))
     if not series:
         return None
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
-    for key, pts in sorted(series.items()):
-        pts.sort()
-        rd = [p[0] for p in pts]
-        axes[0].plot(rd, [p[1] for p in pts], marker="o", label=key)
-        axes[1].plot(rd, [p[2] for p in pts], marker="o", label=key)
-    for ax, name in zip(axes, ("recall", "precision")):
-        ax.set_xlabel("round")
-        ax.set_ylabel(f"pseudo-label {name} @0.7 (%)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p)
-    plt.close(fig)
-    return p
+    return _two_panel(series, path, "round", ("pseudo-label recall @0.7 (%)", "pseudo-label precision @0.7 (%)"), title)

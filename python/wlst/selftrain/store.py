@@ -15,19 +15,31 @@ File format (version 1): an ``.npz`` with ``format_version``, ``frame_ids`` (F,)
 
 from __future__ import annotations
 
-import os
+import io
 import re
-import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
+from wlst.atomic import atomic_write_bytes
 from wlst.errors import CheckpointError, InvalidInputError
 
-__all__ = ["SOURCE_DETECTOR", "SOURCE_AUTOLABELER", "SOURCE_BOTH", "FramePseudoLabels", "PseudoLabelSet", "PseudoLabelStore"]
+if TYPE_CHECKING:  # pragma: no cover
+    from wlst.data.frame import Frame
+
+__all__ = [
+    "SOURCE_DETECTOR",
+    "SOURCE_AUTOLABELER",
+    "SOURCE_BOTH",
+    "FramePseudoLabels",
+    "PseudoLabelSet",
+    "PseudoLabelStore",
+    "export_kitti",
+]
 
 FORMAT_VERSION = 1
 SOURCE_DETECTOR = 0
@@ -157,19 +169,9 @@ class PseudoLabelSet:
             "ignore": cat("ignore", np.bool_, (0,)),
             "misses": cat("misses", np.int16, (0,)),
         }
-        fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)  # type: ignore[arg-type]
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, p)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)  # type: ignore[arg-type]
+        atomic_write_bytes(p, buf.getvalue())
 
     @staticmethod
     def load(path: str | Path) -> "PseudoLabelSet":
@@ -239,3 +241,39 @@ class PseudoLabelStore:
 def empty_set(frame_ids: Sequence[str], round_: int = 0) -> PseudoLabelSet:
     """A set with no boxes for every frame."""
     return PseudoLabelSet(tuple(frame_ids), tuple(FramePseudoLabels() for _ in frame_ids), round_)
+
+
+def export_kitti(labels: PseudoLabelSet, frames: Sequence["Frame"], out_dir: str | Path,
+                 camera_index: int = 0, class_name: str = "Car", include_ignored: bool = False) -> Path:
+    """Write a pseudo-label set as KITTI label files, one ``<frame_id>.txt`` per frame.
+
+    Boxes go into the rectified frame of ``frames[i].cameras[camera_index]`` (KITTI's
+    ``label_2`` convention for the front camera) with their scores as the 16th field; the 2D
+    box field is the projected box clipped to the image. Ignored (ST3D) boxes are left out
+    unless ``include_ignored`` (then written like the others).
+    Each file is written atomically. Frames are matched by id (``frames`` may be in any order
+    and hold more frames than ``labels``).
+
+    Returns:
+        ``out_dir``.
+
+    Raises:
+        InvalidInputError: a frame of ``labels`` is missing from ``frames`` or its camera has
+            no ``lidar_to_camera`` matrix.
+    """
+    from wlst.data.writers import write_kitti_labels
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ids = getattr(frames, "frame_ids", None)
+    index = {fid: i for i, fid in enumerate(ids if ids is not None else (f.frame_id for f in frames))}
+    for fid, lab in labels:
+        if fid not in index:
+            raise InvalidInputError(f"export_kitti: frame {fid!r} of the pseudo-labels is not among 'frames'")
+        frame = frames[index[fid]]
+        if not 0 <= camera_index < len(frame.cameras):
+            raise InvalidInputError(f"export_kitti: frame {fid!r} has no camera {camera_index}")
+        sel = np.ones(len(lab), bool) if include_ignored else ~lab.ignore
+        write_kitti_labels(out / f"{fid}.txt", lab.boxes[sel], [class_name] * int(sel.sum()),
+                           frame.cameras[camera_index], scores=lab.scores[sel])
+    return out
