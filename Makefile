@@ -43,6 +43,10 @@ bench-eval: install ## KITTI evaluation on a KITTI-val-sized generated set (3,76
 bench-fusion: install ## consistency fusion: Rust kernel vs the Python/shapely reference
 	$(PY) benches/bench_fusion.py
 
+.PHONY: bench-sim
+bench-sim: install ## simulator: 131k-ray scans vs numpy / Open3D-Embree, frames/s written
+	$(PY) benches/bench_sim.py
+
 .PHONY: wheel
 wheel: $(PY) ## build a release wheel into dist/
 	$(VENV)/bin/maturin build --release --out dist

@@ -14,10 +14,11 @@
 //! (occluded) fraction of the object's in-image projection. The boxes are the tight
 //! rectangles `(x1, y1, x2, y2)` of those pixels in full-resolution coordinates (NaN when
 //! empty). Rows run in parallel (rayon); the result does not depend on the thread count.
+//! Parts are found through a [`Fan`] centred on the camera (exact, see its docs).
 
 use rayon::prelude::*;
 
-use super::scene::{normalize, Ray, Scene, V3, GROUND_ID};
+use super::scene::{normalize, Fan, Ray, Scene, V3, GROUND_ID};
 use super::splitmix64;
 use crate::error::{GeomError, GeomResult};
 
@@ -154,6 +155,8 @@ pub fn render(scene: &Scene, p: &CameraParams) -> GeomResult<Render> {
     let sx = p.width as f64 / rw as f64;
     let sy = p.height as f64 / rh as f64;
     let m = p.pixel_to_ray;
+    // All pixel rays start at the camera centre: prune parts with a centre-based fan.
+    let fan = Fan::build(&scene.parts, p.centre, 720);
     let mut rgb = vec![0u8; rw * rh * 3];
     let mut ids = vec![SKY_ID; rw * rh];
     let acc = rgb
@@ -177,7 +180,8 @@ pub fn render(scene: &Scene, p: &CameraParams) -> GeomResult<Render> {
                     seen.clear();
                     let mut near_t = p.max_depth;
                     let mut near_part = u32::MAX;
-                    scene.for_each_part_hit(&ray, p.max_depth, |pi, t| {
+                    let (el, bin) = fan.locate(&d);
+                    fan.for_each_part_hit(&scene.parts, &ray, el, bin, p.max_depth, |pi, t| {
                         let obj = scene.parts[pi as usize].object;
                         if !seen.contains(&obj) {
                             seen.push(obj);
@@ -193,14 +197,11 @@ pub fn render(scene: &Scene, p: &CameraParams) -> GeomResult<Render> {
                         acc.silhouette[k] += 1;
                         grow(&mut acc.sbox[k], &[ii, jj, ii, jj]);
                     }
-                    let ground_t = scene.ground.intersect(&ray, near_t);
-                    let (id, colour) = if let Some(t) = ground_t {
+                    let ground = scene.ground.intersect_grad(&ray, near_t);
+                    let (id, colour) = if let Some((t, g)) = ground {
                         let x = p.centre[0] + t * d[0];
                         let y = p.centre[1] + t * d[1];
-                        let mut n = scene.ground.normal(x, y);
-                        if n[0] * d[0] + n[1] * d[1] + n[2] * d[2] > 0.0 {
-                            n = [-n[0], -n[1], -n[2]];
-                        }
+                        let n = scene.ground_hit(&ray, t, g).normal;
                         // A little asphalt texture: 0.5 m cells of random brightness.
                         let h = splitmix64(((x * 2.0).floor() as i64 as u64).wrapping_mul(0x9E37_79B9) ^ ((y * 2.0).floor() as i64 as u64));
                         let tex = 0.9 + 0.2 * (h >> 11) as f64 / (1u64 << 53) as f64;

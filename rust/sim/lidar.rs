@@ -11,11 +11,13 @@
 //! * a return is also dropped with probability `dropout`.
 //!
 //! All randomness comes from a counter-based hash of `(seed, beam, azimuth index)`, so a
-//! scan is bit-identical whatever the thread count. Beams run in parallel (rayon).
+//! scan is bit-identical whatever the thread count. Beams run in parallel (rayon). Parts
+//! are found through a sensor-centred [`Fan`] (azimuth bins sorted by distance), the ground
+//! first, its distance pruning the parts.
 
 use rayon::prelude::*;
 
-use super::scene::{Ray, Scene, V3};
+use super::scene::{Fan, Ray, Scene, V3};
 use super::RayRng;
 use crate::error::{GeomError, GeomResult};
 
@@ -105,10 +107,12 @@ struct BeamOut {
 pub fn scan(scene: &Scene, p: &LidarParams) -> GeomResult<LidarScan> {
     p.check()?;
     let n = p.azimuth_steps;
-    let trig: Vec<(f64, f64)> = (0..n)
+    // Rays share the origin: a sensor-centred fan prunes the parts per azimuth bin.
+    let fan = Fan::build(&scene.parts, p.origin, (n / 2).clamp(64, 1024));
+    let trig: Vec<(f64, f64, usize)> = (0..n)
         .map(|j| {
             let a = p.azimuth_offset + std::f64::consts::TAU * j as f64 / n as f64;
-            (a.cos(), a.sin())
+            (a.cos(), a.sin(), fan.bin_of(a))
         })
         .collect();
     // Rays can reach max_range + a few noise sigmas and come back inside the range.
@@ -120,15 +124,16 @@ pub fn scan(scene: &Scene, p: &LidarParams) -> GeomResult<LidarScan> {
         .map(|(b, &el)| {
             let (ce, se) = (el.cos(), el.sin());
             let mut out = BeamOut { xyz: Vec::with_capacity(3 * n), intensity: Vec::with_capacity(n), object: Vec::with_capacity(n) };
-            for (j, &(ca, sa)) in trig.iter().enumerate() {
+            for (j, &(ca, sa, bin)) in trig.iter().enumerate() {
                 let d = [ce * ca, ce * sa, se];
                 let ray = Ray { o: p.origin, d };
-                let Some(hit) = scene.cast(&ray, tmax) else { continue };
+                let Some(hit) = scene.cast_fan(&fan, &ray, el, bin, tmax) else { continue };
                 let mut rng = RayRng::new(p.seed, b as u64, j as u64);
                 if rng.uniform() < p.dropout {
                     continue;
                 }
-                let r = hit.t + p.range_noise * rng.gauss();
+                let (g_range, g_int) = rng.gauss_pair();
+                let r = hit.t + p.range_noise * g_range;
                 if r < p.min_range || r > p.max_range {
                     continue;
                 }
@@ -138,7 +143,7 @@ pub fn scan(scene: &Scene, p: &LidarParams) -> GeomResult<LidarScan> {
                 } else {
                     scene.parts[hit.part as usize].reflectivity
                 };
-                let i = (refl as f64 * cos_inc.abs() + p.intensity_noise * rng.gauss()).clamp(0.0, 1.0);
+                let i = (refl as f64 * cos_inc.abs() + p.intensity_noise * g_int).clamp(0.0, 1.0);
                 if i < p.min_intensity {
                     continue;
                 }

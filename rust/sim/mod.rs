@@ -51,9 +51,17 @@ impl RayRng {
     /// Standard normal (Box-Muller).
     #[inline]
     pub fn gauss(&mut self) -> f64 {
+        self.gauss_pair().0
+    }
+
+    /// Two independent standard normals (one Box-Muller draw).
+    #[inline]
+    pub fn gauss_pair(&mut self) -> (f64, f64) {
         let u1 = 1.0 - self.uniform(); // (0, 1]
         let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        (r * c, r * s)
     }
 }
 
@@ -78,6 +86,14 @@ mod tests {
         assert!((u / n - 0.5).abs() < 0.005);
         assert!((s / n).abs() < 0.01);
         assert!((s2 / n - 1.0).abs() < 0.02);
+        // The pair's two values are uncorrelated standard normals.
+        let (mut sxy, mut sy2) = (0.0, 0.0);
+        for i in 0..100_000u64 {
+            let (x, y) = RayRng::new(7, i, 0).gauss_pair();
+            sxy += x * y;
+            sy2 += y * y;
+        }
+        assert!((sxy / 1e5).abs() < 0.01 && (sy2 / 1e5 - 1.0).abs() < 0.02);
         let mut a = RayRng::new(1, 2, 3);
         let mut b = RayRng::new(1, 3, 2);
         assert_ne!(a.next_u64(), b.next_u64());

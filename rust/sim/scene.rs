@@ -292,6 +292,18 @@ impl Ground {
 
     /// First crossing of `ray` from above the ground to below it, for `t` in `(0, tmax)`.
     pub fn intersect(&self, ray: &Ray, tmax: f64) -> Option<f64> {
+        self.intersect_grad(ray, tmax).map(|h| h.0)
+    }
+
+    /// Upward unit normal from the grid gradient returned by [`Ground::intersect_grad`].
+    #[inline]
+    pub fn normal_from_grad(&self, g: [f64; 2]) -> V3 {
+        normalize([-(self.gx + g[0]), -(self.gy + g[1]), 1.0])
+    }
+
+    /// [`Ground::intersect`] plus the grid gradient `(dg/dx, dg/dy)` at the hit (cheaper
+    /// than a separate [`Ground::normal`] lookup).
+    pub fn intersect_grad(&self, ray: &Ray, tmax: f64) -> Option<(f64, [f64; 2])> {
         // Height above the plane: s0 + s1 t; a crossing needs gmin <= s <= gmax.
         // The band is padded by BAND_PAD so that a flat grid (gmin == gmax) has a bracket.
         let (lo, hi) = (self.gmin - BAND_PAD, self.gmax + BAND_PAD);
@@ -312,7 +324,9 @@ impl Ground {
         if ta.partial_cmp(&tb) != Some(std::cmp::Ordering::Less) {
             return None;
         }
-        if self.f(ray, ta) < 0.0 {
+        // Entering the band from above, the ray starts above the ground by construction;
+        // a ray starting inside the band must be checked.
+        if ta == 0.0 && self.f(ray, 0.0) < 0.0 {
             // Starts below the ground.
             return None;
         }
@@ -360,7 +374,7 @@ impl Ground {
 
     /// Smallest root of the ray's height above the ground in `[t0, t1]` within one cell.
     #[inline]
-    fn cell_root(&self, s0: f64, s1: f64, ua: (f64, f64, f64), va: (f64, f64, f64), t0: f64, t1: f64) -> Option<f64> {
+    fn cell_root(&self, s0: f64, s1: f64, ua: (f64, f64, f64), va: (f64, f64, f64), t0: f64, t1: f64) -> Option<(f64, [f64; 2])> {
         let (ix, px, qx) = self.axis_frac(ua.0, ua.1, ua.2, self.nx);
         let (iy, py, qy) = self.axis_frac(va.0, va.1, va.2, self.ny);
         let i = iy * self.nx + ix;
@@ -397,7 +411,14 @@ impl Ground {
                 }
             }
         }
-        best
+        best.map(|t| {
+            // Gradient of the bilinear patch at the root (0 along a clamped axis).
+            let fx = px + qx * t;
+            let fy = py + qy * t;
+            let gx = if qx != 0.0 { (e1 + e3 * fy) / self.cell } else { 0.0 };
+            let gy = if qy != 0.0 { (e2 + e3 * fx) / self.cell } else { 0.0 };
+            (t, [gx, gy])
+        })
     }
 }
 
@@ -609,6 +630,26 @@ impl Scene {
         best
     }
 
+    /// [`Scene::cast`] for a ray from `fan`'s origin (elevation `el`, azimuth bin `bin`).
+    #[inline]
+    pub fn cast_fan(&self, fan: &Fan, ray: &Ray, el: f64, bin: usize, tmax: f64) -> Option<Hit> {
+        let ground = self.ground.intersect_grad(ray, tmax);
+        if let Some(h) = fan.cast_parts(&self.parts, ray, el, bin, ground.map_or(tmax, |g| g.0)) {
+            return Some(h);
+        }
+        ground.map(|(t, g)| self.ground_hit(ray, t, g))
+    }
+
+    /// The ground [`Hit`] at `t` with grid gradient `g` (normal facing the ray).
+    #[inline]
+    pub fn ground_hit(&self, ray: &Ray, t: f64, g: [f64; 2]) -> Hit {
+        let mut n = self.ground.normal_from_grad(g);
+        if dot(n, ray.d) > 0.0 {
+            n = [-n[0], -n[1], -n[2]];
+        }
+        Hit { t, normal: n, object: GROUND_ID, part: u32::MAX }
+    }
+
     /// Call `f(part index, t)` for every part the ray enters in `(0, tmax)` (any order).
     pub fn for_each_part_hit(&self, ray: &Ray, tmax: f64, mut f: impl FnMut(u32, f64)) {
         if self.bvh.nodes.is_empty() {
@@ -643,19 +684,180 @@ impl Scene {
     /// The ground is intersected first: most rays end on it, and its distance then prunes
     /// the BVH traversal.
     pub fn cast(&self, ray: &Ray, tmax: f64) -> Option<Hit> {
-        let ground = self.ground.intersect(ray, tmax);
-        if let Some(h) = self.cast_parts(ray, ground.unwrap_or(tmax)) {
+        let ground = self.ground.intersect_grad(ray, tmax);
+        if let Some(h) = self.cast_parts(ray, ground.map_or(tmax, |g| g.0)) {
             return Some(h);
         }
-        ground.map(|t| {
-            let x = ray.o[0] + t * ray.d[0];
-            let y = ray.o[1] + t * ray.d[1];
-            let mut n = self.ground.normal(x, y);
-            if dot(n, ray.d) > 0.0 {
-                n = [-n[0], -n[1], -n[2]];
+        ground.map(|(t, g)| self.ground_hit(ray, t, g))
+    }
+}
+
+/// A sensor-centred acceleration structure for rays that all start at one `origin` (a
+/// spinning LiDAR, a camera centre): parts are binned by the azimuth interval they span as
+/// seen from the origin, each entry carries a conservative elevation interval and a lower
+/// bound of its distance, and bins are sorted by that bound. A nearest-hit query visits only
+/// the parts of the ray's azimuth bin, stops at the first bound beyond the best hit so far,
+/// and skips parts whose elevation interval misses the ray. Exact: it only prunes, every
+/// candidate is intersected with [`Part::intersect`] (tests compare with brute force).
+#[derive(Debug, Clone)]
+pub struct Fan {
+    origin: V3,
+    scale: f64,
+    nbins: usize,
+    start: Vec<u32>,
+    entries: Vec<FanEntry>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct FanEntry {
+    part: u32,
+    el_lo: f64,
+    el_hi: f64,
+    r_min: f64,
+}
+
+/// Angular padding (rad) of every part's azimuth and elevation interval in a [`Fan`].
+const FAN_PAD: f64 = 1e-7;
+
+impl Fan {
+    /// Bin `parts` as seen from `origin` into `nbins` azimuth bins (>= 1).
+    pub fn build(parts: &[Part], origin: V3, nbins: usize) -> Self {
+        use std::f64::consts::{PI, TAU};
+        let nbins = nbins.max(1);
+        let scale = nbins as f64 / TAU;
+        let mut spans: Vec<(i64, i64, FanEntry)> = Vec::with_capacity(parts.len());
+        for (i, p) in parts.iter().enumerate() {
+            let (c, s) = (p.cos, p.sin);
+            let corners = [[p.h[0], p.h[1]], [-p.h[0], p.h[1]], [-p.h[0], -p.h[1]], [p.h[0], -p.h[1]]];
+            let rel: Vec<[f64; 2]> = corners
+                .iter()
+                .map(|l| [p.c[0] + c * l[0] - s * l[1] - origin[0], p.c[1] + s * l[0] + c * l[1] - origin[1]])
+                .collect();
+            // Horizontal distance range of the footprint from the origin.
+            let lx = c * (origin[0] - p.c[0]) + s * (origin[1] - p.c[1]);
+            let ly = -s * (origin[0] - p.c[0]) + c * (origin[1] - p.c[1]);
+            let ex = (lx.abs() - p.h[0]).max(0.0);
+            let ey = (ly.abs() - p.h[1]).max(0.0);
+            let d_min = (ex * ex + ey * ey).sqrt();
+            let d_max = rel.iter().map(|r| (r[0] * r[0] + r[1] * r[1]).sqrt()).fold(0.0, f64::max);
+            let zt = p.c[2] + p.h[2] - origin[2];
+            let zb = p.c[2] - p.h[2] - origin[2];
+            let el_hi = if zt >= 0.0 { zt.atan2(d_min) } else { zt.atan2(d_max) } + FAN_PAD;
+            let el_lo = if zb <= 0.0 { zb.atan2(d_min) } else { zb.atan2(d_max) } - FAN_PAD;
+            let dz = if zb > 0.0 { zb } else if zt < 0.0 { -zt } else { 0.0 };
+            let r_min = (d_min * d_min + dz * dz).sqrt();
+            let entry = FanEntry { part: i as u32, el_lo, el_hi, r_min };
+            let (k0, k1) = if d_min <= 0.0 {
+                // The origin is above or below the footprint: every azimuth.
+                (0, nbins as i64 - 1)
+            } else {
+                let ac = (p.c[1] - origin[1]).atan2(p.c[0] - origin[0]);
+                let mut lo = f64::INFINITY;
+                let mut hi = f64::NEG_INFINITY;
+                for r in &rel {
+                    let mut a = r[1].atan2(r[0]) - ac;
+                    if a > PI {
+                        a -= TAU;
+                    } else if a < -PI {
+                        a += TAU;
+                    }
+                    lo = lo.min(a);
+                    hi = hi.max(a);
+                }
+                let k0 = ((ac + lo - FAN_PAD) * scale).floor() as i64;
+                let k1 = ((ac + hi + FAN_PAD) * scale).floor() as i64;
+                if k1 - k0 + 1 >= nbins as i64 {
+                    (0, nbins as i64 - 1)
+                } else {
+                    (k0, k1)
+                }
+            };
+            spans.push((k0, k1, entry));
+        }
+        let mut count = vec![0u32; nbins + 1];
+        for &(k0, k1, _) in &spans {
+            for k in k0..=k1 {
+                count[k.rem_euclid(nbins as i64) as usize + 1] += 1;
             }
-            Hit { t, normal: n, object: GROUND_ID, part: u32::MAX }
-        })
+        }
+        for b in 0..nbins {
+            count[b + 1] += count[b];
+        }
+        let start = count.clone();
+        let mut fill = count;
+        let mut entries = vec![FanEntry { part: 0, el_lo: 0.0, el_hi: 0.0, r_min: 0.0 }; start[nbins] as usize];
+        for &(k0, k1, e) in &spans {
+            for k in k0..=k1 {
+                let b = k.rem_euclid(nbins as i64) as usize;
+                entries[fill[b] as usize] = e;
+                fill[b] += 1;
+            }
+        }
+        for b in 0..nbins {
+            entries[start[b] as usize..start[b + 1] as usize].sort_by(|x, y| x.r_min.total_cmp(&y.r_min));
+        }
+        Fan { origin, scale, nbins, start, entries }
+    }
+
+    /// The origin the fan was built for.
+    pub fn origin(&self) -> V3 {
+        self.origin
+    }
+
+    /// `(elevation, azimuth bin)` of a direction.
+    #[inline]
+    pub fn locate(&self, d: &V3) -> (f64, usize) {
+        let el = d[2].atan2((d[0] * d[0] + d[1] * d[1]).sqrt());
+        (el, self.bin_of(d[1].atan2(d[0])))
+    }
+
+    /// The azimuth bin of azimuth `az` (radians, any value).
+    #[inline]
+    pub fn bin_of(&self, az: f64) -> usize {
+        ((az * self.scale).floor() as i64).rem_euclid(self.nbins as i64) as usize
+    }
+
+    #[inline]
+    fn bin(&self, b: usize) -> &[FanEntry] {
+        &self.entries[self.start[b] as usize..self.start[b + 1] as usize]
+    }
+
+    /// Nearest part hit of a ray from the origin with elevation `el` in azimuth bin `bin`,
+    /// for `t` in `(0, tmax)`.
+    #[inline]
+    pub fn cast_parts(&self, parts: &[Part], ray: &Ray, el: f64, bin: usize, tmax: f64) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        let mut tbest = tmax;
+        for e in self.bin(bin) {
+            if e.r_min >= tbest {
+                break;
+            }
+            if el < e.el_lo || el > e.el_hi {
+                continue;
+            }
+            let p = &parts[e.part as usize];
+            if let Some((t, n)) = p.intersect(ray, 1e-9, tbest) {
+                tbest = t;
+                best = Some(Hit { t, normal: n, object: p.object, part: e.part });
+            }
+        }
+        best
+    }
+
+    /// `f(part, t)` for every part a ray from the origin enters in `(0, tmax)`.
+    #[inline]
+    pub fn for_each_part_hit(&self, parts: &[Part], ray: &Ray, el: f64, bin: usize, tmax: f64, mut f: impl FnMut(u32, f64)) {
+        for e in self.bin(bin) {
+            if e.r_min >= tmax {
+                break;
+            }
+            if el < e.el_lo || el > e.el_hi {
+                continue;
+            }
+            if let Some((t, _)) = parts[e.part as usize].intersect(ray, 1e-9, tmax) {
+                f(e.part, t);
+            }
+        }
     }
 }
 
@@ -822,6 +1024,9 @@ mod tests {
             match (got, want) {
                 (Some(a), Some(b)) => {
                     checked += 1;
+                    let (t, grad) = g.intersect_grad(&ray, tmax).unwrap();
+                    let n = g.normal(ray.o[0] + t * ray.d[0], ray.o[1] + t * ray.d[1]);
+                    assert!(dot(n, g.normal_from_grad(grad)) > 1.0 - 1e-12);
                     // The reference has a 0.3 mm grid; a double crossing within one
                     // quarter-cell step may be skipped by design, never a true first crossing far away.
                     assert!((a - b).abs() < 5e-3, "{a} vs {b}");
@@ -873,6 +1078,54 @@ mod tests {
             n_hits += usize::from(got.is_some());
         }
         assert!(n_hits > 300);
+    }
+
+    #[test]
+    fn fan_matches_brute_force() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let mut parts = Vec::new();
+        for i in 0..200 {
+            let b = [
+                rng.random_range(-40.0..40.0),
+                rng.random_range(-40.0..40.0),
+                rng.random_range(-1.0..4.0),
+                rng.random_range(0.1..8.0),
+                rng.random_range(0.1..3.0),
+                rng.random_range(0.1..4.0),
+                rng.random_range(-3.2..3.2),
+            ];
+            parts.push(Part::from_box(&b, i, 0.5, [0.5; 3]));
+        }
+        // A long wall, a box right above the origin and one straddling the -x axis (wrap).
+        parts.push(Part::from_box(&[3.0, 0.0, 1.5, 100.0, 0.3, 3.0, 0.1], 200, 0.5, [0.5; 3]));
+        parts.push(Part::from_box(&[0.2, 0.1, 4.0, 2.0, 2.0, 0.5, 0.3], 201, 0.5, [0.5; 3]));
+        parts.push(Part::from_box(&[-10.0, 0.0, 1.0, 1.0, 4.0, 2.0, 0.0], 202, 0.5, [0.5; 3]));
+        let origin = [0.3, -0.2, 1.7];
+        for nbins in [1, 7, 360, 1024] {
+            let fan = Fan::build(&parts, origin, nbins);
+            for k in 0..4000 {
+                let d = if k % 2 == 0 {
+                    unit(&mut rng)
+                } else {
+                    let u = unit(&mut rng);
+                    normalize([u[0], u[1], 0.1 * u[2]])
+                };
+                let ray = Ray { o: origin, d };
+                let (el, bin) = fan.locate(&d);
+                let brute = parts
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, p)| p.intersect(&ray, 1e-9, 150.0).map(|(t, _)| (t, i)))
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                let got = fan.cast_parts(&parts, &ray, el, bin, 150.0);
+                assert_eq!(got.map(|h| h.part as usize), brute.map(|b| b.1), "nbins {nbins}");
+                let mut all = Vec::new();
+                fan.for_each_part_hit(&parts, &ray, el, bin, 150.0, |p, _| all.push(p as usize));
+                all.sort();
+                let want: Vec<usize> = parts.iter().enumerate().filter(|(_, p)| p.intersect(&ray, 1e-9, 150.0).is_some()).map(|(i, _)| i).collect();
+                assert_eq!(all, want, "nbins {nbins}");
+            }
+        }
     }
 
     #[test]

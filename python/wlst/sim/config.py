@@ -388,7 +388,7 @@ NUSCENES_LIKE = DomainPreset(
     cameras=tuple(
         CameraConfig(
             index=k, width=800, height=450, fx=(405.0 if k == 3 else _NUS_F), fy=(405.0 if k == 3 else _NUS_F),
-            cx=400.0, cy=225.0, yaw_deg=yaw, position=pos, render_scale=0.25,
+            cx=400.0, cy=225.0, yaw_deg=yaw, position=pos, render_scale=1 / 3,
         )
         for k, yaw, pos in _NUS_CAMS
     ),
@@ -428,15 +428,15 @@ WAYMO_LIKE = DomainPreset(
     ),
     cameras=(
         CameraConfig(index=0, width=960, height=640, fx=_WAYMO_F, fy=_WAYMO_F, cx=480.0, cy=320.0,
-                     yaw_deg=0.0, position=(1.5, 0.0, 2.1), render_scale=0.25),
+                     yaw_deg=0.0, position=(1.5, 0.0, 2.1), render_scale=1 / 3),
         CameraConfig(index=1, width=960, height=640, fx=_WAYMO_F, fy=_WAYMO_F, cx=480.0, cy=320.0,
-                     yaw_deg=45.0, position=(1.4, 0.5, 2.1), render_scale=0.25),
+                     yaw_deg=45.0, position=(1.4, 0.5, 2.1), render_scale=1 / 3),
         CameraConfig(index=2, width=960, height=640, fx=_WAYMO_F, fy=_WAYMO_F, cx=480.0, cy=320.0,
-                     yaw_deg=-45.0, position=(1.4, -0.5, 2.1), render_scale=0.25),
+                     yaw_deg=-45.0, position=(1.4, -0.5, 2.1), render_scale=1 / 3),
         CameraConfig(index=3, width=960, height=443, fx=_WAYMO_F, fy=_WAYMO_F, cx=480.0, cy=221.5,
-                     yaw_deg=90.0, position=(1.1, 0.9, 2.1), render_scale=0.25),
+                     yaw_deg=90.0, position=(1.1, 0.9, 2.1), render_scale=1 / 3),
         CameraConfig(index=4, width=960, height=443, fx=_WAYMO_F, fy=_WAYMO_F, cx=480.0, cy=221.5,
-                     yaw_deg=-90.0, position=(1.1, -0.9, 2.1), render_scale=0.25),
+                     yaw_deg=-90.0, position=(1.1, -0.9, 2.1), render_scale=1 / 3),
     ),
     scene=SceneConfig(
         car_size=SizeDistribution((4.80, 2.10, 1.79), (0.50, 0.20, 0.26), (3.6, 1.6, 1.35), (6.2, 2.6, 2.5)),

@@ -185,15 +185,34 @@ class _Placer:
     def __init__(self, rng: np.random.Generator, sim_ground: SimScene) -> None:
         self.rng = rng
         self.ground = sim_ground
-        # The ego car is an obstacle (never rendered).
-        self.bev = [np.array([0.0, 0.0, 0.0, 5.0, 2.2, 2.0, 0.0])]
+        # BEV obstacles (the ego car first, never rendered) and their bounding-circle
+        # centres and radii, the cheap pre-test before the exact rotated overlap.
+        cap = 512
+        self._bev = np.zeros((cap, 7))
+        self._circle = np.zeros((cap, 3))
+        self._n = 0
+        self._push(np.array([0.0, 0.0, 0.0, 5.0, 2.2, 2.0, 0.0]))
         self.boxes: list[npt.NDArray[np.float64]] = []
         self.names: list[str] = []
 
+    def _push(self, box: npt.NDArray[np.float64]) -> None:
+        if self._n == len(self._bev):
+            self._bev = np.concatenate([self._bev, np.zeros_like(self._bev)])
+            self._circle = np.concatenate([self._circle, np.zeros_like(self._circle)])
+        self._bev[self._n] = box
+        self._circle[self._n] = (box[0], box[1], 0.5 * np.hypot(box[3], box[4]))
+        self._n += 1
+
     def free(self, box: npt.NDArray[np.float64], margin: float = 0.15) -> bool:
+        """Whether ``box`` (grown by ``margin`` on each side) overlaps no obstacle in BEV."""
         b = box.copy()
         b[3:5] += 2 * margin
-        return not (iou_bev(b[None], np.stack(self.bev)) > 0).any()
+        c = self._circle[: self._n]
+        r = 0.5 * np.hypot(b[3], b[4])
+        near = np.flatnonzero(np.hypot(c[:, 0] - b[0], c[:, 1] - b[1]) < c[:, 2] + r)
+        if len(near) == 0:
+            return True
+        return not (iou_bev(b[None], self._bev[near]) > 0).any()
 
     def add(self, name: str, x: float, y: float, yaw: float, size: npt.ArrayLike, check: bool = True,
             sink: float = 0.0) -> bool:
@@ -205,14 +224,14 @@ class _Placer:
         c, s = np.cos(yaw), np.sin(yaw)
         # Ground under the footprint sampled every <= 0.25 m (the 1 m bilinear grid cannot
         # rise more than a few mm between samples), so labelled boxes clear the ground.
-        gx, gy = np.meshgrid(np.linspace(-0.5, 0.5, max(2, int(np.ceil(l / 0.25)) + 1)),
-                             np.linspace(-0.5, 0.5, max(2, int(np.ceil(w / 0.25)) + 1)))
-        fx, fy = (gx * l).ravel(), (gy * w).ravel()
+        nx, ny = max(2, int(np.ceil(l / 0.25)) + 1), max(2, int(np.ceil(w / 0.25)) + 1)
+        fx = np.repeat((np.arange(nx) / (nx - 1) - 0.5) * l, ny)
+        fy = np.tile((np.arange(ny) / (ny - 1) - 0.5) * w, nx)
         xy = np.stack([x + c * fx - s * fy, y + s * fx + c * fy], 1)
         g = self.ground.ground_height(xy)
         bottom = float(g.max()) + 0.01 if name in LABELLED_CLASSES else float(g.min()) - sink
         box[2] = bottom + 0.5 * h
-        self.bev.append(box)
+        self._push(box)
         self.boxes.append(box)
         self.names.append(name)
         return True
