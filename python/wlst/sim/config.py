@@ -393,7 +393,7 @@ NUSCENES_LIKE = DomainPreset(
         for k, yaw, pos in _NUS_CAMS
     ),
     scene=SceneConfig(
-        car_size=SizeDistribution((4.62, 1.95, 1.73), (0.46, 0.19, 0.25), (3.4, 1.5, 1.3), (6.0, 2.5, 2.4)),
+        car_size=SizeDistribution((4.64, 1.96, 1.73), (0.46, 0.19, 0.25), (3.4, 1.5, 1.3), (6.0, 2.5, 2.4)),
         lanes_per_direction=(1, 2),
         lane_width=3.3,
         parked_occupancy=0.5,

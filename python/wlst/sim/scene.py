@@ -35,14 +35,23 @@ PART_INSET = 0.015
 _GROUND_CELL = 1.0
 _UNDULATION_CELL = 12.0
 
+#: A surface: (RGB colour in [0, 1], LiDAR reflectivity in [0, 1]).
+Material = tuple[tuple[float, float, float], float]
+
+
+def _rgb(v: npt.ArrayLike) -> tuple[float, float, float]:
+    a = np.clip(np.asarray(v, np.float64), 0.0, 1.0)
+    return float(a[0]), float(a[1]), float(a[2])
+
+
 # (RGB colour, LiDAR reflectivity) of car paints; glass, tyres, clutter materials.
-_PAINTS = (
+_PAINTS: tuple[Material, ...] = (
     ((0.92, 0.92, 0.92), 0.85), ((0.70, 0.72, 0.74), 0.7), ((0.08, 0.08, 0.09), 0.12),
     ((0.40, 0.41, 0.43), 0.45), ((0.70, 0.10, 0.08), 0.5), ((0.10, 0.20, 0.55), 0.35),
     ((0.10, 0.32, 0.18), 0.3), ((0.78, 0.70, 0.55), 0.6), ((0.95, 0.75, 0.10), 0.7),
 )
-_GLASS = ((0.12, 0.16, 0.22), 0.1)
-_TYRE = ((0.05, 0.05, 0.05), 0.05)
+_GLASS: Material = ((0.12, 0.16, 0.22), 0.1)
+_TYRE: Material = ((0.05, 0.05, 0.05), 0.05)
 
 
 @dataclass(frozen=True)
@@ -108,7 +117,7 @@ def _local_box(cx: float, cy: float, z0: float, z1: float, lx: float, ly: float)
     return [cx, cy, 0.5 * (z0 + z1), lx, ly, z1 - z0]
 
 
-def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tuple[list[list[float]], list[tuple[tuple[float, float, float], float]]]:
+def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tuple[list[list[float]], list[Material]]:
     """Parts of an object of class ``name`` and label size ``(l, w, h)`` in its own frame.
 
     Returns ``(parts, materials)``: parts as ``[x, y, z_centre_above_bottom, dx, dy, dz]``
@@ -120,16 +129,17 @@ def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tu
     m = PART_INSET if name in LABELLED_CLASSES else 0.0
     L, W, H = l - 2 * m, w - 2 * m, h - 2 * m  # usable extents
     parts: list[list[float]] = []
-    mats: list[tuple[tuple[float, float, float], float]] = []
+    mats: list[Material] = []
     if name in ("Car", "Van", "Truck"):
         k = int(rng.integers(len(_PAINTS)))
         rgb, refl = _PAINTS[k]
         jitter = rng.uniform(-0.04, 0.04, 3)
-        paint = (tuple(float(c) for c in np.clip(np.asarray(rgb) + jitter, 0, 1)), float(refl))
+        paint: Material = (_rgb(np.asarray(rgb) + jitter), float(refl))
         r = float(np.clip(0.2 * h + 0.04, 0.28, 0.55))  # wheel radius
         clear = 0.85 * r
         wheel_w = min(0.28, 0.15 * W)
         wy = 0.5 * W - 0.5 * wheel_w - 0.01  # just inside the body's side (no coplanar faces)
+        axles: tuple[float, ...]
         if name == "Car":
             body_top = 0.58 * H
             parts.append(_local_box(0.0, 0.0, m + clear, m + body_top, L, W))
@@ -149,7 +159,7 @@ def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tu
             parts.append(_local_box(0.5 * L - 0.5 * cab_l, 0.0, m + clear, m + 0.78 * H, cab_l, W - 0.1))
             cargo_l = L - cab_l - 0.2
             parts.append(_local_box(-0.5 * L + 0.5 * cargo_l, 0.0, m + clear + 0.1, m + H, cargo_l, W))
-            cargo = ((0.85, 0.85, 0.82), 0.75) if rng.random() < 0.6 else paint
+            cargo: Material = ((0.85, 0.85, 0.82), 0.75) if rng.random() < 0.6 else paint
             mats += [paint, cargo]
             axles = (0.5 * L - 1.05 * r - 0.1, -(0.5 * L - 1.05 * r - 0.3), -(0.5 * L - 2.4 * r - 0.5))
         for ax in axles:
@@ -157,7 +167,7 @@ def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tu
                 parts.append(_local_box(ax, sy * wy, m, m + 2 * r * 0.95, 2 * r * 0.95, wheel_w))
                 mats.append(_TYRE)
     elif name == "Pedestrian":
-        cloth = (tuple(float(c) for c in rng.uniform(0.05, 0.8, 3)), float(rng.uniform(0.2, 0.6)))
+        cloth: Material = (_rgb(rng.uniform(0.05, 0.8, 3)), float(rng.uniform(0.2, 0.6)))
         parts.append(_local_box(0.0, 0.0, m, m + 0.48 * H, 0.6 * L, 0.7 * W))
         parts.append(_local_box(0.0, 0.0, m + 0.48 * H, m + H, L, W))
         mats += [cloth, cloth]
@@ -167,15 +177,16 @@ def object_parts(name: str, size: npt.ArrayLike, rng: np.random.Generator) -> tu
         parts.append(_local_box(0.0, 0.0, max(0.5 * h, 4.1), h, l, w))
         mats += [((0.35, 0.25, 0.15), 0.3), ((0.15, 0.40, 0.12), 0.25)]
     else:
-        mat = {
+        materials: dict[str, Material] = {
             "Misc": ((0.55, 0.50, 0.35), 0.45),
             "Pole": ((0.55, 0.55, 0.58), 0.6),
             "Bush": ((0.18, 0.42, 0.14), 0.25),
-            "Building": (tuple(float(c) for c in rng.uniform(0.45, 0.85, 3)), float(rng.uniform(0.3, 0.7))),
+            "Building": (_rgb(rng.uniform(0.45, 0.85, 3)), float(rng.uniform(0.3, 0.7))),
             "Wall": ((0.65, 0.60, 0.55), 0.45),
-        }.get(name, ((0.5, 0.5, 0.5), 0.4))
+        }
+        mat = materials.get(name, ((0.5, 0.5, 0.5), 0.4))
         parts.append(_local_box(0.0, 0.0, m, m + H, L, W))
-        mats.append(mat)  # type: ignore[arg-type]
+        mats.append(mat)
     return parts, mats
 
 
@@ -357,14 +368,15 @@ def generate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
         side = 1 if rng.random() < 0.5 else -1
         if in_cross(s, 2.0):
             continue
+        bsize: tuple[float, float, float]
         if rng.random() < 0.5:
-            size = (float(rng.uniform(0.8, 2.5)), float(rng.uniform(0.8, 2.0)), float(rng.uniform(0.6, 1.6)))
-            x, y = world(s, side * (curb + sw - 0.5 * size[1]))
-            pl.add("Bush", x, y, theta, size, sink=0.1)
+            bsize = (float(rng.uniform(0.8, 2.5)), float(rng.uniform(0.8, 2.0)), float(rng.uniform(0.6, 1.6)))
+            x, y = world(s, side * (curb + sw - 0.5 * bsize[1]))
+            pl.add("Bush", x, y, theta, bsize, sink=0.1)
         else:
-            size = (float(rng.uniform(2.5, 4.5)), float(rng.uniform(2.5, 4.5)), float(rng.uniform(6.0, 10.0)))
+            bsize = (float(rng.uniform(2.5, 4.5)), float(rng.uniform(2.5, 4.5)), float(rng.uniform(6.0, 10.0)))
             x, y = world(s, side * (curb + min(sw, 2.5) - 0.2))
-            pl.add("Tree", x, y, float(rng.uniform(0, np.pi)), size, check=pl.free(np.array([x, y, 0, 0.4, 0.4, 1, 0])), sink=0.2)
+            pl.add("Tree", x, y, float(rng.uniform(0, np.pi)), bsize, check=pl.free(np.array([x, y, 0, 0.4, 0.4, 1, 0])), sink=0.2)
 
     # Building line with gaps (low walls in some of them).
     for side in (1, -1):

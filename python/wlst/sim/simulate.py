@@ -238,7 +238,7 @@ def camera_label_lines(frame: SimFrame, view: CameraView, tr_velo_to_cam0: npt.N
     lines: list[LabelLine] = []
     rng_bev = np.hypot(frame.boxes[:, 0], frame.boxes[:, 1])
     t0, t1 = lab.occlusion_thresholds
-    for j in np.flatnonzero(frame.labelled):
+    for j in (int(i) for i in np.flatnonzero(frame.labelled)):
         vis, sil = int(view.visible[j]), int(view.silhouette[j])
         if sil == 0:
             continue
@@ -270,7 +270,7 @@ def all_label_lines(frame: SimFrame, tr_velo_to_cam0: npt.NDArray[np.float64]) -
     lab = frame.preset.labels
     rng_bev = np.hypot(frame.boxes[:, 0], frame.boxes[:, 1])
     out = []
-    for j in np.flatnonzero(frame.labelled):
+    for j in (int(i) for i in np.flatnonzero(frame.labelled)):
         if frame.num_points[j] < lab.min_points or rng_bev[j] > lab.max_label_range:
             continue
         alpha, h, w, l, x, y, z, ry = _fields(frame, j, tr_velo_to_cam0)

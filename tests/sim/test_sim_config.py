@@ -37,6 +37,17 @@ def test_car_size_statistics_per_preset() -> None:
     assert (sizes["waymo_like"] - sizes["kitti_like"] > np.array([0.6, 0.3, 0.15])).all()
 
 
+def test_size_shift_matches_the_statistical_normalisation_deltas() -> None:
+    # The SN deltas (target mean size - source mean size) the paper's code uses for the three
+    # real tasks (../shared/docs/REFERENCE.md): the presets reproduce the same size shifts.
+    rng = np.random.default_rng(1)
+    mean = {p.name: p.scene.car_size.sample(rng, 100_000).mean(0) for p in PRESETS}
+    sn = {WAYMO_TO_KITTI: (-0.91, -0.49, -0.26), NUSCENES_TO_KITTI: (-0.75, -0.34, -0.20),
+          WAYMO_TO_NUSCENES: (-0.16, -0.15, -0.06)}
+    for task, delta in sn.items():
+        np.testing.assert_allclose(mean[task.target.name] - mean[task.source.name], delta, atol=0.02)
+
+
 def test_sensors_per_preset() -> None:
     assert len(WAYMO_LIKE.lidar.elevations()) == 64 and len(KITTI_LIKE.lidar.elevations()) == 64
     assert len(NUSCENES_LIKE.lidar.elevations()) == 32

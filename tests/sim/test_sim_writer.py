@@ -231,3 +231,18 @@ def test_reads_through_the_kitti_reader(kitti_dir: Path) -> None:
     assert fr.cameras[0].image_size == (1242, 375)
     cars = fr.boxes3d[fr.names == "Car"]
     assert len(cars) > 0
+
+
+def test_ring_layout_reads_through_the_waymo_reader(ring_dir: Path) -> None:
+    data = pytest.importorskip("wlst.data")
+    if not hasattr(data, "WaymoKittiDataset"):
+        pytest.skip("wlst.data.WaymoKittiDataset not available")
+    pytest.importorskip("wlst.calib")
+    ds = data.WaymoKittiDataset(ring_dir)
+    assert len(ds) == 2
+    fr = ds[0]
+    f = simulate_frame(NUSCENES_LIKE, SEED, int(fr.frame_id), render=False)
+    assert fr.points.shape[1] == 4  # num_point_features from wlst_sim.json
+    np.testing.assert_allclose(fr.points[:, :3], f.points[:, :3] + np.array([0, 0, 1.84], np.float32), atol=1e-5)
+    assert len(fr.cameras) == len(NUSCENES_LIKE.cameras)
+    assert len(fr.boxes2d) > 0 and set(np.unique(fr.box2d_camera)) > {0}
