@@ -246,3 +246,44 @@ def test_ring_layout_reads_through_the_waymo_reader(ring_dir: Path) -> None:
     np.testing.assert_allclose(fr.points[:, :3], f.points[:, :3] + np.array([0, 0, 1.84], np.float32), atol=1e-5)
     assert len(fr.cameras) == len(NUSCENES_LIKE.cameras)
     assert len(fr.boxes2d) > 0 and set(np.unique(fr.box2d_camera)) > {0}
+
+
+def test_refuses_to_mix_with_existing_files(tmp_path: Path) -> None:
+    out = tmp_path / "d"
+    write_dataset(out, KITTI_LIKE, frames=2, seed=1)
+    with pytest.raises(ValueError, match="not empty"):
+        write_dataset(out, KITTI_LIKE, frames=1, seed=1)
+    # overwrite replaces the previous output: no stale frames remain.
+    write_dataset(out, KITTI_LIKE, frames=1, seed=2, overwrite=True)
+    assert sorted(p.name for p in (out / "training" / "velodyne").iterdir()) == ["000000.bin"]
+    assert json.loads((out / "wlst_sim.json").read_text())["seed"] == 2
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="no simulator output"):
+        write_dataset(foreign, KITTI_LIKE, frames=1, overwrite=True)
+    assert (foreign / "notes.txt").read_text() == "mine"
+
+
+def test_difficulty_follows_the_kitti_rules(kitti_dir: Path) -> None:
+    tr = kitti_dir / "training"
+    seen = set()
+    for i in range(3):
+        fid = f"00000{i}"
+        info = json.loads((tr / "sim_objects" / f"{fid}.json").read_text())
+        rows = read_labels(tr / "label_2" / f"{fid}.txt")
+        for (name, v), d in zip(rows, info["label_difficulty"]["label_2"]):
+            h, occ, trunc = v[6] - v[4], int(v[1]), v[0]
+            if name == "DontCare":
+                want = -1
+            elif h >= 40 and occ <= 0 and trunc <= 0.15:
+                want = 0
+            elif h >= 25 and occ <= 1 and trunc <= 0.3:
+                want = 1
+            elif h >= 25 and occ <= 2 and trunc <= 0.5:
+                want = 2
+            else:
+                want = -1
+            assert d == want, (name, v[:7], d)
+            seen.add(d)
+    assert {0, 1} <= seen

@@ -15,7 +15,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     preset = preset_by_name(args.preset)
     t0 = time.perf_counter()
     info = write_dataset(args.out, preset, args.frames, seed=args.seed, val_fraction=args.val_fraction,
-                         workers=args.workers, progress=not args.quiet)
+                         workers=args.workers, progress=not args.quiet, overwrite=args.overwrite)
     dt = time.perf_counter() - t0
     print(f"wrote {len(info.frame_ids)} {preset.name} frames ({len(info.train)} train, {len(info.val)} val, "
           f"{info.points / len(info.frame_ids):.0f} points/frame) to {info.root} in {dt:.1f} s")
@@ -34,5 +34,6 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("--seed", type=int, default=0, help="random seed (frames are reproducible per seed and index)")
     p.add_argument("--val-fraction", type=float, default=0.2, help="share of frames in ImageSets/val.txt")
     p.add_argument("--workers", type=int, default=None, help="frames simulated concurrently (default: wlst threads)")
+    p.add_argument("--overwrite", action="store_true", help="replace a previous simulator output in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)

@@ -200,7 +200,9 @@ class SceneConfig:
         lanes_per_direction: ``(min, max)`` driving lanes each way.
         lane_width: m.
         traffic_headway: ``(min, max)`` bumper gap between moving cars (m).
-        parked_occupancy: probability that a parking slot holds a vehicle.
+        parking_probability: chance that a side of the street has a parking lane.
+        parked_occupancy: probability that a parking slot holds a vehicle (at most; each
+            street draws its own occupancy in ``[0.4, 1] x`` this).
         parked_gap: ``(min, max)`` gap between parked vehicles (m).
         van_fraction, truck_fraction: share of vans / trucks among vehicles.
         misc_per_frame: ``(min, max)`` Misc objects (trailers, carts) per frame.
@@ -224,6 +226,7 @@ class SceneConfig:
     lanes_per_direction: tuple[int, int] = (1, 1)
     lane_width: float = 3.3
     traffic_headway: tuple[float, float] = (8.0, 35.0)
+    parking_probability: float = 0.85
     parked_occupancy: float = 0.7
     parked_gap: tuple[float, float] = (0.6, 2.5)
     van_fraction: float = 0.08

@@ -307,13 +307,14 @@ def generate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
                 pl.add(kind, x, y, yaw0 + float(rng.normal(0.0, 0.02)), size)
                 s += size[0] + float(rng.uniform(*cfg.traffic_headway))
 
-    # Parked rows along both curbs.
+    # Parked rows along both curbs; how full they are varies from street to street.
     for side in (1, -1):
         d_park = side * (road_half + 1.2)
         yaw_side = theta if side == -1 else theta + np.pi
+        occupancy = cfg.parked_occupancy * float(rng.uniform(0.4, 1.0)) if rng.random() < cfg.parking_probability else 0.0
         s = -E
         while s < E:
-            if rng.random() >= cfg.parked_occupancy:
+            if rng.random() >= occupancy:
                 s += float(rng.uniform(3.0, 7.0))
                 continue
             kind = "Van" if rng.random() < 1.5 * cfg.van_fraction else "Car"

@@ -24,7 +24,8 @@ Layout written by :func:`write_dataset` (``DIR`` = ``out``; ids are 6-digit fram
     both:
     DIR/training/sim_objects/000000.json  the simulator's bookkeeping: every object (label
                                        box in the LiDAR frame, class, LiDAR returns) and, per
-                                       label file, the object index of each line
+                                       label file, the object index and the KITTI difficulty
+                                       of each line
     DIR/ImageSets/train.txt, val.txt   frame ids (a seeded split)
     DIR/wlst_sim.json                  preset, seed, z_shift, layout, num_point_features,
                                        software version, the full preset config
@@ -49,6 +50,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -61,7 +63,7 @@ from PIL import Image
 
 from wlst.errors import InvalidInputError
 from wlst.sim.config import KITTI_STEREO_P4, DomainPreset
-from wlst.sim.simulate import SimFrame, all_label_lines, camera_label_lines, simulate_frame
+from wlst.sim.simulate import LabelLine, SimFrame, all_label_lines, camera_label_lines, simulate_frame
 
 __all__ = ["SimDatasetInfo", "frame_id", "write_calib", "write_dataset", "write_frame"]
 
@@ -111,6 +113,17 @@ def _save_png(view_image: npt.NDArray[np.uint8], size: tuple[int, int], path: Pa
     img.save(path, format="PNG", compress_level=1)
 
 
+def _difficulty(lines: list[LabelLine]) -> list[int]:
+    """KITTI difficulty (0 easy, 1 moderate, 2 hard, -1 none; DontCare -1) per line."""
+    from wlst.data.kitti_format import kitti_difficulty
+
+    if not lines:
+        return []
+    v = np.array([ln.values[:7] for ln in lines], np.float64)
+    d = kitti_difficulty(v[:, 3:7], v[:, 1].astype(np.int64), v[:, 0])
+    return [int(x) if ln.name != "DontCare" else -1 for x, ln in zip(d, lines)]
+
+
 def write_frame(split_dir: Path, frame: SimFrame, fid: str) -> None:
     """Write one frame's files under ``split_dir`` (``DIR/training``)."""
     preset = frame.preset
@@ -118,11 +131,13 @@ def write_frame(split_dir: Path, frame: SimFrame, fid: str) -> None:
     write_calib(split_dir / "calib" / f"{fid}.txt", preset)
     tr0 = sorted(preset.cameras, key=lambda c: c.index)[0].velo_to_cam()
     label_objects: dict[str, list[int]] = {}
+    label_difficulty: dict[str, list[int]] = {}
     for view in frame.views:
         k = view.camera.index
         lines = camera_label_lines(frame, view, tr0, keep_unseen=preset.layout == "kitti")
         (split_dir / f"label_{k}" / f"{fid}.txt").write_text("".join(ln.format() + "\n" for ln in lines))
         label_objects[f"label_{k}"] = [ln.object_index for ln in lines]
+        label_difficulty[f"label_{k}"] = _difficulty(lines)
         _save_png(view.image, (view.camera.width, view.camera.height), split_dir / f"image_{k}" / f"{fid}.png")
     if preset.layout == "ring":
         lines = all_label_lines(frame, tr0)
@@ -136,6 +151,7 @@ def write_frame(split_dir: Path, frame: SimFrame, fid: str) -> None:
             for n, b, c in zip(frame.names, frame.boxes, frame.num_points)
         ],
         "label_objects": label_objects,
+        "label_difficulty": label_difficulty,
     }
     (split_dir / "sim_objects" / f"{fid}.json").write_text(json.dumps(info, separators=(",", ":")))
 
@@ -170,6 +186,30 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
+def _prepare(root: Path, overwrite: bool) -> None:
+    """Refuse to mix with existing files; with ``overwrite``, remove a previous simulator
+    output (recognised by its ``wlst_sim.json`` or ``training/sim_objects``), nothing else."""
+    if not root.exists():
+        return
+    if not root.is_dir():
+        raise InvalidInputError(f"argument 'out': {root} is not a directory")
+    entries = [p for p in root.iterdir()]
+    if not entries:
+        return
+    ours = (root / META_NAME).is_file() or (root / "training" / "sim_objects").is_dir()
+    if not overwrite:
+        raise InvalidInputError(f"argument 'out': {root} is not empty (pass overwrite=True / --overwrite to replace "
+                                "a previous simulator output)")
+    if not ours:
+        raise InvalidInputError(f"argument 'out': {root} is not empty and holds no simulator output; not overwriting it")
+    meta = root / META_NAME
+    if meta.exists():
+        meta.unlink()  # first: a dataset without it is incomplete
+    for d in ("training", "ImageSets"):
+        if (root / d).is_dir():
+            shutil.rmtree(root / d)
+
+
 def write_dataset(
     out: str | Path,
     preset: DomainPreset,
@@ -178,12 +218,15 @@ def write_dataset(
     val_fraction: float = 0.2,
     workers: int | None = None,
     progress: bool = False,
+    overwrite: bool = False,
 ) -> SimDatasetInfo:
     """Simulate ``frames`` frames of ``preset`` and write them to ``out`` (module docstring).
 
     Frames are simulated concurrently on ``workers`` threads (default: wlst's thread count;
     the Rust core releases the GIL); each is a pure function of ``(preset, seed, index)``,
     so the bytes written do not depend on ``workers``. ``progress`` shows a tqdm bar.
+    ``out`` must be empty or absent; ``overwrite`` replaces a previous simulator output
+    there (and refuses any other content).
     """
     from wlst import __version__, get_num_threads
 
@@ -194,14 +237,12 @@ def write_dataset(
         raise InvalidInputError(f"argument 'val_fraction': must be in [0, 1), got {val_fraction}")
     root = Path(out)
     split_dir = root / "training"
+    _prepare(root, overwrite)
     dirs = ["velodyne", "calib", "sim_objects"] + [f"image_{c.index}" for c in preset.cameras] \
         + [f"label_{c.index}" for c in preset.cameras] + (["label_all"] if preset.layout == "ring" else [])
     for d in dirs:
         (split_dir / d).mkdir(parents=True, exist_ok=True)
     (root / "ImageSets").mkdir(parents=True, exist_ok=True)
-    stale = root / META_NAME
-    if stale.exists():
-        stale.unlink()  # re-written last: a dataset without it is incomplete
 
     ids = [frame_id(i) for i in range(frames)]
 
