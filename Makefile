@@ -24,10 +24,11 @@ demo: install ## install, then run the main job: `wlst demo`
 	$(VENV)/bin/wlst demo $(DEMO_ARGS)
 
 .PHONY: test
-test: install ## install, then run every check: cargo test, clippy, pytest, stub check
+test: install ## install, then run every check: cargo test, clippy, stub check, wheel check, pytest
 	cargo test --quiet
 	cargo clippy --quiet --all-targets -- -D warnings
 	$(PY) -m mypy.stubtest wlst._core --allowlist .mypy-stubtest-allowlist
+	$(MAKE) --no-print-directory wheel-check
 	$(PY) -m pytest -q
 
 .PHONY: bench
@@ -49,4 +50,14 @@ bench-sim: install ## simulator: 131k-ray scans vs numpy / Open3D-Embree, frames
 
 .PHONY: wheel
 wheel: $(PY) ## build a release wheel into dist/
-	$(VENV)/bin/maturin build --release --out dist
+	$(VENV)/bin/maturin build --release --quiet --out dist
+
+.PHONY: wheel-check
+wheel-check: wheel ## install the wheel in a fresh venv with no Rust toolchain on PATH and import it
+	rm -rf .wheel-venv
+	$(PYTHON) -m venv .wheel-venv
+	.wheel-venv/bin/pip install -q --no-deps dist/wlst-*.whl numpy
+	cd /tmp && env -i PATH=/usr/bin:/bin HOME=$$HOME $(CURDIR)/.wheel-venv/bin/python -c \
+	  "import shutil, numpy as np, wlst._core as c; assert shutil.which('cargo') is None; \
+	   print('wheel ok:', c.__version__, c.build_profile, c.iou_bev(np.zeros((1, 7)), np.zeros((1, 7))).shape)"
+	rm -rf .wheel-venv
