@@ -26,6 +26,11 @@ mod _core {
     use py::nms::{nms_bev, nms_bev_batched};
     #[pymodule_export]
     use py::points::{points_in_boxes, points_in_boxes_count};
+    // frustums and projected hulls
+    #[pymodule_export]
+    use py::frustum::frustum_points;
+    #[pymodule_export]
+    use py::hull::{hull_box_iou, project_corners};
     // consistency fusion
     #[pymodule_export]
     use py::fusion::{consistency_fusion, consistency_fusion_batch, existence_probabilities};

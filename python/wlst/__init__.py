@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from wlst import _core
 from wlst._core import (
+    frustum_points,
     get_num_threads,
+    hull_box_iou,
     iou_3d,
     iou_bev,
     iou_sparse_pairs,
@@ -20,6 +22,7 @@ from wlst._core import (
     nms_bev_batched,
     points_in_boxes,
     points_in_boxes_count,
+    project_corners,
     set_num_threads,
 )
 from wlst.errors import (
@@ -39,7 +42,9 @@ __all__ = [
     "DataFormatError",
     "InvalidInputError",
     "WlstError",
+    "frustum_points",
     "get_num_threads",
+    "hull_box_iou",
     "iou_3d",
     "iou_bev",
     "iou_sparse_pairs",
@@ -47,5 +52,6 @@ __all__ = [
     "nms_bev_batched",
     "points_in_boxes",
     "points_in_boxes_count",
+    "project_corners",
     "set_num_threads",
 ]

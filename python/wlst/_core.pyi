@@ -22,7 +22,9 @@ __all__ = [
     "consistency_fusion",
     "consistency_fusion_batch",
     "existence_probabilities",
+    "frustum_points",
     "get_num_threads",
+    "hull_box_iou",
     "iou_3d",
     "iou_bev",
     "iou_sparse_pairs",
@@ -30,6 +32,7 @@ __all__ = [
     "nms_bev_batched",
     "points_in_boxes",
     "points_in_boxes_count",
+    "project_corners",
     "set_num_threads",
 ]
 __version__: str
@@ -55,6 +58,22 @@ def nms_bev_batched(
 ) -> _I64: ...
 def points_in_boxes(points: _ArrayLike, boxes: _ArrayLike) -> npt.NDArray[np.int32]: ...
 def points_in_boxes_count(points: _ArrayLike, boxes: _ArrayLike) -> _I64: ...
+
+# frustums and projected hulls (rust/py/frustum.rs, rust/py/hull.rs)
+def frustum_points(
+    points: _ArrayLike, lidar_to_image: _ArrayLike, boxes2d: _ArrayLike, min_depth: float = 0.0
+) -> tuple[_I64, _I64]: ...
+def hull_box_iou(
+    boxes3d: _ArrayLike,
+    boxes2d: _ArrayLike,
+    lidar_to_image: _ArrayLike,
+    image_size: tuple[float, float] | None,
+    mode: str = "hull",
+    near: float = 0.1,
+) -> _F32: ...
+def project_corners(
+    boxes: _ArrayLike, lidar_to_image: _ArrayLike, near: float = 0.1, image_size: tuple[float, float] | None = None
+) -> tuple[npt.NDArray[np.float64], _I64, npt.NDArray[np.float64]]: ...
 
 # consistency fusion (rust/py/fusion.rs); the typed wrapper is wlst.fusion
 _Fused = tuple[

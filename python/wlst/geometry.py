@@ -33,6 +33,17 @@ Boundary rules
       ``|z - cz| < dz/2``; points on a face are outside. :func:`points_in_boxes` gives each
       point the lowest index of the boxes containing it (or -1);
       :func:`points_in_boxes_count` counts a point for every box that contains it.
+    - Frustums (:func:`frustum_points`): with ``h = lidar_to_image @ [x, y, z, 1]`` in
+      float64, ``u = h0 / h2``, ``v = h1 / h2``, depth ``h2``, a point is in the 2D box
+      ``(x1, y1, x2, y2)`` when ``x1 <= u < x2``, ``y1 <= v < y2`` and depth >
+      ``min_depth`` (half-open, so adjacent boxes never share a point).
+    - Projected hulls (:func:`project_corners`, :func:`hull_box_iou`): the 3D box is
+      clipped by the near plane depth = ``near`` (edges crossing it contribute their
+      intersection point; corners behind the camera never wrap around), the corners and
+      crossings are projected, their convex hull is clipped to the image. ``mode="hull"``
+      is the polygon's IoU with each 2D box, ``mode="hull_bbox"`` the IoU of its bounding
+      rectangle (the authors' released code). Boxes behind the camera or outside the image
+      give rows of 0; ``image_size=None`` skips the image clip.
 
 Speed
     Disjoint pairs are rejected by their axis-aligned bounding rectangles (a sort-and-sweep
@@ -50,7 +61,9 @@ Threads
 from __future__ import annotations
 
 from wlst._core import (
+    frustum_points,
     get_num_threads,
+    hull_box_iou,
     iou_3d,
     iou_bev,
     iou_sparse_pairs,
@@ -58,11 +71,14 @@ from wlst._core import (
     nms_bev_batched,
     points_in_boxes,
     points_in_boxes_count,
+    project_corners,
     set_num_threads,
 )
 
 __all__ = [
+    "frustum_points",
     "get_num_threads",
+    "hull_box_iou",
     "iou_3d",
     "iou_bev",
     "iou_sparse_pairs",
@@ -70,5 +86,6 @@ __all__ = [
     "nms_bev_batched",
     "points_in_boxes",
     "points_in_boxes_count",
+    "project_corners",
     "set_num_threads",
 ]

@@ -7,6 +7,7 @@
 //! heading direction.
 
 pub mod boxes;
+pub mod frustum;
 pub mod fusion;
 pub mod hull;
 pub mod iou;

@@ -3,7 +3,9 @@
 
 pub mod arrays;
 pub mod errors;
+pub mod frustum;
 pub mod fusion;
+pub mod hull;
 pub mod iou;
 pub mod nms;
 pub mod points;
