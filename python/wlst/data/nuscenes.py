@@ -202,6 +202,12 @@ class NuScenesInfoDataset(_NuScenesReader):
                 ids.append(token)
         self._finish_init(ids)
 
+    def describe(self) -> str:
+        """A string naming the reader and every option that changes its frames (a cache key)."""
+        files = sorted({str(f.resolve()) for f, _ in self._where.values()})
+        return (f"NuScenesInfoDataset(infos={files!r}, data_root={str(self.data_root.resolve())!r}, "
+                f"z_shift={self.z_shift!r}, classes={self.classes!r}, near={self.near!r}, weak={self.weak})")
+
     @staticmethod
     def _read_json(path: Path) -> dict[str, Any]:
         try:
@@ -304,10 +310,18 @@ class NuScenesDataset(_NuScenesReader):
                 ) from e
             nusc = NuScenes(version=version, dataroot=str(self.dataroot), verbose=False)
         self.nusc = nusc
+        self.version = version
+        self.scenes = None if scenes is None else tuple(scenes)
         keep = None if scenes is None else set(scenes)
         scene_name = {sc["token"]: sc["name"] for sc in nusc.scene}
         ids = [s["token"] for s in nusc.sample if keep is None or scene_name.get(s["scene_token"]) in keep]
         self._finish_init(ids)
+
+    def describe(self) -> str:
+        """A string naming the reader and every option that changes its frames (a cache key)."""
+        return (f"NuScenesDataset(dataroot={str(self.dataroot.resolve())!r}, version={self.version!r}, "
+                f"scenes={self.scenes!r}, z_shift={self.z_shift!r}, classes={self.classes!r}, near={self.near!r}, "
+                f"weak={self.weak})")
 
     @staticmethod
     def _pose(rec: dict[str, Any]) -> npt.NDArray[np.float64]:

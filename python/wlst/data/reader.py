@@ -68,6 +68,11 @@ class FrameReader(Sequence[Frame], ABC):
                         len(ids), "; ".join(f"{f}: {m}" for f, m in bad[:5]) + (" ..." if len(bad) > 5 else ""))
 
     @abstractmethod
+    def describe(self) -> str:
+        """A string naming the reader and every option that changes its frames (used as the
+        :class:`~wlst.data.cache.FrameCache` source key)."""
+
+    @abstractmethod
     def _load(self, frame_id: str) -> Frame:
         """Read one frame (with its 3D labels, if the dataset has them)."""
 
