@@ -25,8 +25,11 @@ def main() -> None:
     cfg = DetectorTrainConfig(epochs=2, batch_size=2, lr=3e-3, progress=False, seed=7)
     res = train_detector(model, synth_frames(8), config=cfg, out_dir=out / "run")
     info = D.current()
-    save_checkpoint(out / f"rank{info.rank}.safetensors", model.state_dict(),
-                    meta={"world_size": info.world_size, "epochs": len(res.history)})
+    meta = {"world_size": info.world_size, "epochs": len(res.history),
+            "gathered": D.all_gather_objects(f"r{info.rank}", info),
+            "shard": D.shard(list(range(5)), info),
+            "mean": float(D.all_reduce_mean(torch.tensor([float(info.rank)]), info)[0])}
+    save_checkpoint(out / f"rank{info.rank}.safetensors", model.state_dict(), meta=meta)
     D.destroy()
 
 

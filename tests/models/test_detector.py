@@ -36,7 +36,7 @@ from wlst.models.detector.losses import (
 )
 from wlst.models.detector.pillars import BEVBackbone, PillarEncoder
 from wlst.models.detector.pointpillars import assign_anchors, split_targets_by_range
-from wlst.models.detector.postprocess import _nms_greedy, combine_scores, nms_bev
+from wlst.models.detector.postprocess import combine_scores, nms_bev
 
 
 @pytest.fixture(autouse=True)
@@ -243,8 +243,7 @@ def test_nms_matches_reference(seed):
     for thr in (0.01, 0.3, 0.7):
         want = _nms_reference(b, s, thr)
         assert np.array_equal(nms_bev(b, s, thr), want)
-        order = np.argsort(-s, kind="stable")
-        assert np.array_equal(order[_nms_greedy(b[order], thr)], want)
+        assert np.array_equal(nms_bev(b, s, thr, max_keep=3), want[:3])
     assert len(nms_bev(np.zeros((0, 7)), np.zeros(0, np.float32), 0.1)) == 0
 
 

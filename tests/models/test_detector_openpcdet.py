@@ -151,13 +151,8 @@ def test_adapter_implements_protocol_and_trains():
     before = float(det.loss(batch)["loss"].detach())
     det.train()
     train_detector(det, frames, config=DetectorTrainConfig(epochs=20, batch_size=4, lr=0.05, progress=False,
-                                                           augment=_no_aug()))
+                                                           augment=None))
     assert float(det.loss(batch)["loss"].detach()) < before
     out = predict_frames(det, frames)
     assert len(out) == 4 and det.model.calls[-1] == "eval" and det.training
 
-
-def _no_aug():
-    from wlst.models.detector import WorldAugConfig
-
-    return WorldAugConfig(flip_y=False, rotation=(0.0, 0.0), scaling=(1.0, 1.0))

@@ -22,12 +22,12 @@ from wlst.models.detector import (
     DetectorTrainConfig,
     PointPillars,
     PostProcessConfig,
-    WorldAugConfig,
     predict_frames,
     targets_from_frame,
     train_detector,
 )
-from wlst.models.detector.train import world_augment
+from wlst.data.augment import Compose, ObjectScaling, RandomFlip, WorldRotation, WorldScaling
+from wlst.models.detector.train import IGNORE_NAME, augmented_sample
 from wlst.train.checkpoint import load_checkpoint
 
 HERE = Path(__file__).resolve().parent
@@ -75,9 +75,13 @@ def test_centerpillars_learns_planted_cars():
     model = CenterPillars(CenterPillarsConfig(pillars=cp.pillars, backbone=cp.backbone,
                                               post=PostProcessConfig(score_thresh=0.05, nms_iou=0.1)))
     frames = synth_frames(16)
-    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False))
+    # also covers the bfloat16 autocast path (losses and decoding stay float32)
+    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False,
+                                                                   bf16=True))
     assert np.mean([h["loss"] for h in res.history[-3:]]) < 0.7 * res.history[0]["loss"]
-    assert _recall(frames[:8], predict_frames(model, frames[:8]), 0.5) >= 0.4
+    dets = predict_frames(model, frames[:8], bf16=True)
+    assert dets[0].boxes.dtype == np.float64
+    assert _recall(frames[:8], dets, 0.5) >= 0.4
 
 
 def test_ignore_boxes_are_neither_foreground_nor_background():
@@ -94,32 +98,27 @@ def test_ignore_boxes_are_neither_foreground_nor_background():
     assert torch.isfinite(li["loss"]) and torch.isfinite(la["loss"])
 
 
-def _local(points, box):
-    """Points in the box frame, in units of the box's half extents."""
-    c, s = np.cos(box[6]), np.sin(box[6])
-    d = points[:, :3].astype(np.float64) - box[:3]
-    return np.stack([(c * d[:, 0] + s * d[:, 1]) / box[3], (-s * d[:, 0] + c * d[:, 1]) / box[4], d[:, 2] / box[5]], 1)
-
-
-def test_world_augment_moves_points_and_boxes_together():
+def test_augmented_sample_keeps_targets_and_ignores_with_their_points():
     f = synth_frames(1)[0]
     t = DetectionTarget(f.boxes3d[:2], f.boxes3d[2:])
-    rng = np.random.default_rng(0)
-    flips = set()
-    for _ in range(8):
-        p, t2 = world_augment(f.points, t, WorldAugConfig(), rng)
-        assert p.shape == f.points.shape and p.dtype == np.float32
-        assert not np.allclose(t2.boxes, t.boxes)
-        for before, after in ((t.boxes, t2.boxes), (t.ignore_boxes, t2.ignore_boxes)):
-            for b0, b1 in zip(before, after):
-                l0, l1 = _local(f.points, b0), _local(p, b1)
-                flipped = np.allclose(l1[:, 1], -l0[:, 1], atol=1e-4)
-                flips.add(flipped)
-                if flipped:  # a mirror flips the box's own y axis
-                    l1[:, 1] *= -1
-                np.testing.assert_allclose(l1, l0, atol=1e-4)
-        assert np.allclose(t2.boxes[:, 3:6] / t.boxes[:, 3:6], t2.boxes[0, 3] / t.boxes[0, 3])  # one global scale
-    assert flips == {True, False}
+    aug = Compose((ObjectScaling(0.8, 0.9, classes=("Car",)), RandomFlip(p=1.0), WorldRotation(0.5), WorldScaling(0.9, 1.1)))
+    counts = wlst.points_in_boxes_count(f.points, f.boxes3d)
+    for k in range(4):
+        fr, t2 = augmented_sample(f, t, aug, np.random.default_rng(k))
+        assert t2.boxes.shape == (2, 7) and t2.ignore_boxes.shape == (1, 7)
+        assert set(fr.names) == {"Car", IGNORE_NAME}
+        # the ignore box moved with the world but was not rescaled (ROS is for Car only)
+        np.testing.assert_allclose(t2.ignore_boxes[0, 3:6] / t.ignore_boxes[0, 3:6],
+                                   t2.ignore_boxes[0, 3] / t.ignore_boxes[0, 3], rtol=1e-9)
+        assert (t2.boxes[:, 3] / t.boxes[:, 3] < t2.ignore_boxes[0, 3] / t.ignore_boxes[0, 3]).all()
+        assert not np.allclose(t2.boxes[:, :2], t.boxes[:, :2])
+        after = wlst.points_in_boxes_count(fr.points, np.concatenate([t2.boxes, t2.ignore_boxes]))
+        np.testing.assert_array_equal(after, counts)  # every box keeps exactly its points
+    # without explicit targets the frame's labels are used (Van -> ignored)
+    g = f.__class__("v", "sim", f.points, f.boxes3d, np.array(["Car", "Van", "Car"]), np.zeros(3, np.int32))
+    _, t3 = augmented_sample(g, None, None, np.random.default_rng(0))
+    np.testing.assert_array_equal(t3.boxes, f.boxes3d[[0, 2]])
+    np.testing.assert_array_equal(t3.ignore_boxes, f.boxes3d[[1]])
 
 
 def test_resume_equals_uninterrupted(tmp_path):
@@ -180,7 +179,9 @@ def test_ddp_two_cpu_processes_end_identical(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     w0 = load_checkpoint(tmp_path / "rank0.safetensors")
     w1 = load_checkpoint(tmp_path / "rank1.safetensors")
-    assert w0.meta == w1.meta == {"world_size": 2, "epochs": 2}
+    for r, w in enumerate((w0, w1)):
+        assert w.meta == {"world_size": 2, "epochs": 2, "gathered": ["r0", "r1"], "shard": [r, r + 2, r + 4][: 3 - r],
+                          "mean": 0.5}
     for k, v in w0.model_state.items():
         assert torch.equal(v, w1.model_state[k]), k
     torch.manual_seed(1234)

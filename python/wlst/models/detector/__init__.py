@@ -29,7 +29,7 @@ from wlst.models.detector.pointpillars import PointPillars
 from wlst.models.detector.train import (
     DetectorTrainConfig,
     TrainResult,
-    WorldAugConfig,
+    default_augmentation,
     predict_frames,
     train_detector,
 )
@@ -50,7 +50,7 @@ __all__ = [
     "PointPillarsConfig",
     "PostProcessConfig",
     "TrainResult",
-    "WorldAugConfig",
+    "default_augmentation",
     "make_batch",
     "predict_frames",
     "targets_from_frame",

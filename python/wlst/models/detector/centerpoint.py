@@ -151,7 +151,7 @@ class CenterPillars(nn.Module):
         """Scalar losses: ``loss`` (total), ``hm``, ``reg``, ``iou``, ``num_pos``."""
         hc = self.cfg.head
         feat = self.backbone(self.encoder(batch.points))
-        hm, reg, iou = self.head(feat)
+        hm, reg, iou = (t.float() for t in self.head(feat))  # float32 losses under autocast too
         bsz, h, w = hm.shape
         dev = hm.device
         heats, weights, b_idx, flats, gts = [], [], [], [], []
@@ -201,7 +201,7 @@ class CenterPillars(nn.Module):
     def predict(self, batch: DetectorBatch) -> list[Detections]:
         """Per frame: heat-map peaks -> decoded boxes -> scoring + rotated NMS."""
         feat = self.backbone(self.encoder(batch.points))
-        hm, reg, iou = self.head(feat)
+        hm, reg, iou = (t.float() for t in self.head(feat))
         bsz, h, w = hm.shape
         prob = torch.sigmoid(hm)
         peak = prob == F.max_pool2d(prob[:, None], 3, stride=1, padding=1)[:, 0]

@@ -90,7 +90,7 @@ class PillarEncoder(nn.Module):
         h = torch.relu(self.norm(self.linear(f)))
         pooled = h.new_zeros(npil, h.shape[1]).scatter_reduce(
             0, inv[:, None].expand_as(h), h, reduce="amax", include_self=False)
-        canvas = canvas.index_copy(0, uniq, pooled)
+        canvas = canvas.index_copy(0, uniq, pooled.to(canvas.dtype))
         return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2).contiguous()
 
 

@@ -173,8 +173,9 @@ class PointPillars(nn.Module):
 
     def _raw(self, batch: DetectorBatch) -> tuple[torch.Tensor, ...]:
         feat = self.backbone(self.encoder(batch.points))
-        cls, box, d, iou = self.head(feat)
-        anchors = torch.from_numpy(self.anchors(feat.shape[2], feat.shape[3])).to(feat)
+        # losses and box decoding run in float32 even when the network runs under autocast
+        cls, box, d, iou = (t.float() for t in self.head(feat))
+        anchors = torch.from_numpy(self.anchors(feat.shape[2], feat.shape[3])).to(device=feat.device, dtype=torch.float32)
         return cls, box, d, iou, anchors
 
     # --- training step --------------------------------------------------------------------

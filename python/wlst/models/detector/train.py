@@ -3,10 +3,15 @@
 
 :func:`train_detector` — AdamW (Adam with decoupled weight decay, OpenPCDet's
 ``adam_onecycle``) with a one-cycle schedule (cosine, momentum cycled in beta1), gradient
-clipping, world augmentations (random flip across the x axis, rotation and scaling about the
-LiDAR origin) after an optional per-sample ``transform`` hook (ROS, SN or object augmentation
-from :mod:`wlst.data`), tqdm progress bars, an atomic checkpoint every epoch
+clipping, frame augmentations from :mod:`wlst.data.augment` (default: the standard world flip /
+rotation / scaling; add ``ObjectScaling`` for ROS, ``StatisticalNormalization`` for SN, or a
+``Curriculum`` for CDA), tqdm progress bars, an atomic checkpoint every epoch
 (``out_dir/last.safetensors`` + ``out_dir/detector_config.json``) and exact resumption.
+
+Targets travel through the augmentations as boxes of the frame: with ``targets=None`` the
+frame's own labelled boxes (all classes, so object augmentations see every object); with
+explicit targets (pseudo labels) the target boxes are named ``config.class_name`` and the
+ignore boxes :data:`IGNORE_NAME`. After augmentation the target is split back by name.
 
 Determinism: the data order of epoch ``e`` is ``DistributedSampler(seed=config.seed)`` with
 ``set_epoch(e)`` and the augmentation of sample ``i`` in epoch ``e`` draws from
@@ -28,49 +33,39 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import torch
 from torch import nn
 from tqdm import tqdm
 
 from wlst.config import to_dict
+from wlst.data.augment import Augmentation, Compose, Curriculum, RandomFlip, WorldRotation, WorldScaling
 from wlst.data.frame import Frame
 from wlst.errors import CheckpointError, ConfigError, InvalidInputError
-from wlst.models.detector.api import DEFAULT_CLASS, DetectionTarget, Detections, DetectorBatch, make_batch, targets_from_frame
+from wlst.models.detector.api import DEFAULT_CLASS, DetectionTarget, Detections, DetectorBatch, make_batch
 from wlst.train import distributed as D
 from wlst.train.checkpoint import atomic_write_json, load_checkpoint, save_checkpoint
 
 __all__ = [
+    "IGNORE_NAME",
     "DetectorTrainConfig",
-    "SampleTransform",
     "TrainResult",
-    "WorldAugConfig",
+    "augmented_sample",
+    "default_augmentation",
     "predict_frames",
     "train_detector",
-    "world_augment",
 ]
 
-#: A per-sample augmentation applied before the world augmentations: ``(frame, target, rng)
-#: -> (frame, target)``; it must draw all its randomness from ``rng``.
-SampleTransform = Callable[[Frame, DetectionTarget, np.random.Generator], tuple[Frame, DetectionTarget]]
+#: Class name that carries a target's ignore boxes through the frame augmentations.
+IGNORE_NAME = "__ignore__"
 
 CHECKPOINT_NAME = "last.safetensors"
 CONFIG_NAME = "detector_config.json"
 
 
-@dataclass(frozen=True)
-class WorldAugConfig:
-    """Global augmentations of a sample (points and every box together).
-
-    Attributes:
-        flip_y: mirror across the x axis (``y -> -y``) with probability 0.5.
-        rotation: heading-range (radians) of a uniform rotation about +z at the origin.
-        scaling: range of a uniform global scale factor.
-    """
-
-    flip_y: bool = True
-    rotation: tuple[float, float] = (-math.pi / 4, math.pi / 4)
-    scaling: tuple[float, float] = (0.95, 1.05)
+def default_augmentation() -> Compose:
+    """The standard world augmentations: flip across the x axis (p = 0.5), rotation in
+    +-pi/4 and scaling in [0.95, 1.05] about the origin."""
+    return Compose((RandomFlip(), WorldRotation(math.pi / 4), WorldScaling(0.95, 1.05)))
 
 
 @dataclass(frozen=True)
@@ -87,9 +82,13 @@ class DetectorTrainConfig:
         grad_clip: max global gradient norm.
         seed: data order and augmentation seed.
         num_threads: ``torch.set_num_threads`` for the run (None: leave as is).
-        augment: world augmentations.
+        augment: frame augmentation pipeline (a :class:`~wlst.data.augment.Compose`, or a
+            :class:`~wlst.data.augment.Curriculum` whose ``at_epoch(e)`` pipeline is used in
+            epoch ``e``), or None for none.
         class_name / ignore_names: ground-truth classes to detect / to ignore when targets
             are derived from frame labels (``targets=None``).
+        bf16: run the network under ``torch.autocast`` in bfloat16 (about 1.5-2x faster on
+            CPUs with AVX512-BF16 / AMX, and on GPUs); losses and box decoding stay float32.
         keep_epoch_checkpoints: also keep ``epoch_XXX.safetensors`` per epoch.
         progress: tqdm progress bars (rank 0).
     """
@@ -105,9 +104,10 @@ class DetectorTrainConfig:
     grad_clip: float = 10.0
     seed: int = 0
     num_threads: int | None = None
-    augment: WorldAugConfig = field(default_factory=WorldAugConfig)
+    augment: Compose | Curriculum | None = field(default_factory=default_augmentation)
     class_name: str = DEFAULT_CLASS
     ignore_names: tuple[str, ...] = ("Van",)
+    bf16: bool = False
     keep_epoch_checkpoints: bool = False
     progress: bool = True
 
@@ -134,45 +134,36 @@ class TrainResult:
     checkpoint: Path | None
 
 
-def _rot(xy: npt.NDArray[np.floating], a: float) -> npt.NDArray[np.floating]:
-    c, s = math.cos(a), math.sin(a)
-    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], 1)
+def augmented_sample(frame: Frame, target: DetectionTarget | None, augment: Augmentation | None,
+                     rng: np.random.Generator, class_name: str = DEFAULT_CLASS,
+                     ignore_names: Sequence[str] = ("Van",)) -> tuple[Frame, DetectionTarget]:
+    """One training sample: ``frame`` and its target after ``augment``.
 
-
-def _aug_boxes(b: npt.NDArray[np.float64], flip: bool, a: float, s: float) -> npt.NDArray[np.float64]:
-    b = b.copy()
-    if flip:
-        b[:, 1] = -b[:, 1]
-        b[:, 6] = -b[:, 6]
-    b[:, :2] = _rot(b[:, :2], a)
-    b[:, 6] += a
-    b[:, :6] *= s
-    return b
-
-
-def world_augment(points: npt.NDArray[np.float32], target: DetectionTarget, cfg: WorldAugConfig,
-                  rng: np.random.Generator) -> tuple[npt.NDArray[np.float32], DetectionTarget]:
-    """Flip / rotate / scale (in this order) a sample's points (N, C) and all its boxes."""
-    flip = bool(cfg.flip_y and rng.random() < 0.5)
-    a = float(rng.uniform(*cfg.rotation))
-    s = float(rng.uniform(*cfg.scaling))
-    p = points.copy()
-    if flip:
-        p[:, 1] = -p[:, 1]
-    p[:, :2] = _rot(p[:, :2].astype(np.float64), a)
-    p[:, :3] *= s
-    return p, DetectionTarget(_aug_boxes(target.boxes, flip, a, s), _aug_boxes(target.ignore_boxes, flip, a, s))
+    ``target=None`` uses the frame's labels (``class_name`` boxes to detect, ``ignore_names``
+    ignored); an explicit target replaces the frame's boxes (named ``class_name`` and
+    :data:`IGNORE_NAME`) so that the augmentation moves them with the points.
+    """
+    if target is not None:
+        m, k = len(target.boxes), len(target.ignore_boxes)
+        frame = replace(
+            frame, boxes3d=np.concatenate([target.boxes, target.ignore_boxes]).reshape(-1, 7),
+            names=np.array([class_name] * m + [IGNORE_NAME] * k, dtype="<U16"),
+            difficulty=np.full(m + k, -1, np.int32),
+            box2d_to_box3d=np.full(len(frame.boxes2d), -1, np.int32))
+    if augment is not None:
+        frame = augment(frame, rng)
+    names = np.asarray(frame.names)
+    tgt = DetectionTarget(frame.boxes3d[names == class_name],
+                          frame.boxes3d[np.isin(names, [*ignore_names, IGNORE_NAME])])
+    return frame, tgt
 
 
 def _sample(data: Sequence[Frame], targets: Sequence[DetectionTarget] | None, i: int, epoch: int,
-            cfg: DetectorTrainConfig, transform: SampleTransform | None) -> tuple[Frame, DetectionTarget]:
-    frame = data[i]
-    tgt = targets[i] if targets is not None else targets_from_frame(frame, cfg.class_name, cfg.ignore_names)
+            cfg: DetectorTrainConfig) -> tuple[Frame, DetectionTarget]:
+    aug = cfg.augment.at_epoch(epoch) if isinstance(cfg.augment, Curriculum) else cfg.augment
     rng = np.random.default_rng([cfg.seed, epoch, i])
-    if transform is not None:
-        frame, tgt = transform(frame, tgt, rng)
-    pts, tgt = world_augment(np.asarray(frame.points, np.float32), tgt, cfg.augment, rng)
-    return replace(frame, points=pts), tgt
+    return augmented_sample(data[i], targets[i] if targets is not None else None, aug, rng,
+                            cfg.class_name, cfg.ignore_names)
 
 
 def _resolved(model: nn.Module, cfg: DetectorTrainConfig) -> dict[str, Any]:
@@ -188,7 +179,6 @@ def train_detector(
     config: DetectorTrainConfig | None = None,
     out_dir: str | Path | None = None,
     resume: bool = False,
-    transform: SampleTransform | None = None,
     on_epoch_end: Callable[[int, dict[str, float]], None] | None = None,
 ) -> TrainResult:
     """Train ``model`` (a Detector ``nn.Module`` whose ``forward`` is its ``loss``).
@@ -204,7 +194,6 @@ def train_detector(
         out_dir: where ``last.safetensors`` and ``detector_config.json`` go (None: no files).
         resume: continue from ``out_dir/last.safetensors`` if it exists (the stored train
             config must equal ``config``).
-        transform: optional per-sample augmentation before the world augmentations.
         on_epoch_end: called on rank 0 as ``on_epoch_end(epoch, stats)`` after each epoch's
             checkpoint is written (1-based epoch).
 
@@ -273,9 +262,10 @@ def train_detector(
                    disable=not (cfg.progress and info.is_main), leave=False)
         for step in bar:
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
-            samples = [_sample(frames_or_dataset, targets, i, epoch, cfg, transform) for i in idx]
+            samples = [_sample(frames_or_dataset, targets, i, epoch, cfg) for i in idx]
             batch = make_batch([s[0] for s in samples], [s[1] for s in samples])
-            losses = net(batch)
+            with torch.autocast(info.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+                losses = net(batch)
             opt.zero_grad(set_to_none=True)
             losses["loss"].backward()
             nn.utils.clip_grad_norm_(params, cfg.grad_clip)
@@ -303,7 +293,7 @@ def train_detector(
 
 
 def predict_frames(model: nn.Module, frames: Sequence[Frame], batch_size: int = 4,
-                   progress: bool = False) -> list[Detections]:
+                   progress: bool = False, bf16: bool = False) -> list[Detections]:
     """Detections for every frame (eval mode, no gradients); the model's mode is restored.
 
     Args:
@@ -311,6 +301,7 @@ def predict_frames(model: nn.Module, frames: Sequence[Frame], batch_size: int = 
         frames: indexable frames.
         batch_size: frames per forward pass.
         progress: show a tqdm bar.
+        bf16: run the network under bfloat16 autocast (see :class:`DetectorTrainConfig`).
     """
     core = D.unwrap(model)
     was_training = core.training
@@ -319,7 +310,9 @@ def predict_frames(model: nn.Module, frames: Sequence[Frame], batch_size: int = 
     try:
         for s in tqdm(range(0, len(frames), batch_size), desc="detect", disable=not progress, leave=False):
             batch: DetectorBatch = make_batch([frames[i] for i in range(s, min(s + batch_size, len(frames)))])
-            out.extend(core.predict(batch))  # type: ignore[operator]
+            dev = next(iter(core.parameters()), torch.empty(0)).device
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+                out.extend(core.predict(batch))  # type: ignore[operator]
     finally:
         core.train(was_training)
     return out
