@@ -20,8 +20,9 @@ B. Frames: ``simulate_frame`` per preset (scene + LiDAR + every camera), and
 
     python benches/bench_sim.py [--quick] [--frames N] [--json out.json]
 
-Timings are medians of repeated runs (``peers.timeit``) on whatever the machine gives; this
-machine has 2 cores shared with other jobs, so also read the CPU seconds printed for B.
+Timings are medians of repeated runs (``peers.timeit``) on whatever the machine gives, and
+``cpu`` is the mean process CPU time per call (all threads): this machine has 2 cores shared
+with other jobs, so wall medians can be several times the CPU time of a quiet run.
 """
 
 from __future__ import annotations
@@ -147,9 +148,19 @@ def main() -> int:
     budget = 2.0 if args.quick else 8.0
     rows: list[dict[str, Any]] = []
 
-    def row(part: str, case: str, impl: str, ms: float, note: str = "") -> None:
-        rows.append({"part": part, "case": case, "impl": impl, "median_ms": ms, "note": note})
-        print(f"  {part} {case:22s} {impl:44s} {ms:10.2f} ms  {note}", flush=True)
+    cpu_last = [0.0]
+
+    def timed(fn: Any, *a: Any, **kw: Any) -> tuple[Any, list[float]]:
+        """``peers.timeit`` plus the mean process CPU time per call (all threads)."""
+        c0 = time.process_time()
+        res, times = peers.timeit(fn, *a, **kw)
+        cpu_last[0] = (time.process_time() - c0) / (len(times) + 1) * 1e3  # + the warm-up call
+        return res, times
+
+    def row(part: str, case: str, impl: str, ms: float, note: str = "", cpu: bool = True) -> None:
+        c = cpu_last[0] if cpu else float("nan")
+        rows.append({"part": part, "case": case, "impl": impl, "median_ms": ms, "cpu_ms": c, "note": note})
+        print(f"  {part} {case:22s} {impl:44s} {ms:9.2f} ms  cpu {c:9.2f} ms  {note}", flush=True)
 
     rng = np.random.default_rng(peers.SEED)
     parts, owner = street(rng)
@@ -167,20 +178,19 @@ def main() -> int:
 
     n_all = wlst.get_num_threads()
     wlst.set_num_threads(1)
-    (pts, obj, _), times = peers.timeit(scan, flat, budget=budget)
-    ms = float(np.median(times)) * 1e3
+    (pts, obj, _), times = timed(scan, flat, budget=budget)
+    row("A", "flat ground", "wlst lidar_scan (fan), 1 thread", float(np.median(times)) * 1e3, f"{len(pts)} returns")
     # lidar_scan drops misses: per-ray distances for the agreement checks come from cast_rays.
-    (t_ours, _, _), ms_bvh = peers.timeit(flat.cast_rays, o, d, lid.max_range, budget=budget)
-    row("A", "flat ground", "wlst lidar_scan (fan), 1 thread", ms, f"{len(pts)} returns")
+    (t_ours, _, _), ms_bvh = timed(flat.cast_rays, o, d, lid.max_range, budget=budget)
     row("A", "flat ground", "wlst cast_rays (BVH), 1 thread", float(np.median(ms_bvh)) * 1e3,
         f"returns agree: {int(np.isfinite(t_ours).sum()) == len(pts)}")
     wlst.set_num_threads(n_all)
-    _, times = peers.timeit(scan, flat, budget=budget)
+    _, times = timed(scan, flat, budget=budget)
     row("A", "flat ground", f"wlst lidar_scan (fan), {n_all} threads", float(np.median(times)) * 1e3)
     wlst.set_num_threads(1)
-    _, times = peers.timeit(scan, rough, budget=budget)
+    _, times = timed(scan, rough, budget=budget)
     row("A", "rough sloped ground", "wlst lidar_scan (fan), 1 thread", float(np.median(times)) * 1e3)
-    t_np, times = peers.timeit(numpy_cast, origin, d, parts, lid.max_range, budget=budget, min_runs=1, max_runs=3)
+    t_np, times = timed(numpy_cast, origin, d, parts, lid.max_range, budget=budget, min_runs=1, max_runs=3)
     row("A", "flat ground", "numpy brute force (slabs), 1 core", float(np.median(times)) * 1e3, agree(t_np, t_ours))
     try:
         import open3d as o3d
@@ -193,7 +203,7 @@ def main() -> int:
             t[t > lid.max_range] = np.inf
             return t
 
-        t_o3d, times = peers.timeit(o3d_cast, budget=budget)
+        t_o3d, times = timed(o3d_cast, budget=budget)
         row("A", "flat ground", f"Open3D {o3d.__version__} Embree, 1 thread", float(np.median(times)) * 1e3, agree(t_o3d, t_ours))
     except ImportError:
         print("  (open3d not installed: `pip install open3d-cpu` adds the Embree row)")
@@ -202,16 +212,17 @@ def main() -> int:
     print(f"B. frames (wlst threads: {n_all})")
     for p in PRESETS:
         i = iter(range(10**6))
-        _, times = peers.timeit(lambda: simulate_frame(p, 0, next(i)), budget=budget, min_runs=3)
+        _, times = timed(lambda: simulate_frame(p, 0, next(i)), budget=budget, min_runs=3)
         row("B", p.name, "simulate_frame (scene + LiDAR + cameras)", float(np.median(times)) * 1e3)
     with tempfile.TemporaryDirectory() as tmp:
         c0, t0 = time.process_time(), time.perf_counter()
         info = write_dataset(Path(tmp) / "k", KITTI_LIKE, args.frames, seed=1)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     fps = args.frames / wall
-    row("B", f"kitti_like x{args.frames}", "write_dataset", wall * 1e3 / args.frames,
-        f"{fps:.1f} frames/s, 500 frames ~ {500 / fps:.0f} s wall; CPU {cpu / args.frames * 1e3:.0f} ms/frame "
-        f"({500 * cpu / args.frames:.0f} CPU-s for 500), {info.points / args.frames:.0f} points/frame")
+    cpu_last[0] = cpu * 1e3 / args.frames
+    row("B", f"kitti_like x{args.frames}", "write_dataset (per frame)", wall * 1e3 / args.frames,
+        f"{fps:.1f} frames/s, 500 frames ~ {500 / fps:.0f} s wall, {500 * cpu / args.frames:.0f} CPU-s; "
+        f"{info.points / args.frames:.0f} points/frame")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "threads": n_all}, indent=1))
     return 0

@@ -115,6 +115,7 @@ pub fn scan(scene: &Scene, p: &LidarParams) -> GeomResult<LidarScan> {
             (a.cos(), a.sin(), fan.bin_of(a))
         })
         .collect();
+    let noisy = p.range_noise > 0.0 || p.intensity_noise > 0.0;
     // Rays can reach max_range + a few noise sigmas and come back inside the range.
     let tmax = p.max_range + 4.0 * p.range_noise;
     let beams: Vec<BeamOut> = p
@@ -129,10 +130,13 @@ pub fn scan(scene: &Scene, p: &LidarParams) -> GeomResult<LidarScan> {
                 let ray = Ray { o: p.origin, d };
                 let Some(hit) = scene.cast_fan(&fan, &ray, el, bin, tmax) else { continue };
                 let mut rng = RayRng::new(p.seed, b as u64, j as u64);
-                if rng.uniform() < p.dropout {
+                // The draws are made in a fixed order whatever the settings, so a setting that
+                // is zero does not change the noise of the others; zero settings skip the math.
+                let u_drop = rng.uniform();
+                if u_drop < p.dropout {
                     continue;
                 }
-                let (g_range, g_int) = rng.gauss_pair();
+                let (g_range, g_int) = if noisy { rng.gauss_pair() } else { (0.0, 0.0) };
                 let r = hit.t + p.range_noise * g_range;
                 if r < p.min_range || r > p.max_range {
                     continue;

@@ -156,6 +156,34 @@ impl Part {
     }
 }
 
+/// `floor(x)` without the libm call (x86-64's baseline has no rounding instruction); exact
+/// for |x| < 2^52, which grid coordinates always are (saturating beyond, never UB).
+#[inline]
+fn fast_floor(x: f64) -> f64 {
+    let t = (x as i64) as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// The integer cell a ray `o + d t` (one axis, grid units) is in just after `t`, and the
+/// `t` at which it leaves it (infinity when `d == 0`).
+#[inline]
+fn dda_cell(o: f64, d: f64, t: f64) -> (f64, f64) {
+    let x = o + d * t;
+    if d > 0.0 {
+        let c = fast_floor(x);
+        (c, (c + 1.0 - o) / d)
+    } else if d < 0.0 {
+        let c = -fast_floor(-x) - 1.0;
+        (c, (c - o) / d)
+    } else {
+        (fast_floor(x), f64::INFINITY)
+    }
+}
+
 /// Padding (m) of the ground's height band.
 const BAND_PAD: f64 = 1e-6;
 
@@ -184,6 +212,32 @@ pub struct Ground {
     pub color: [f32; 3],
     gmin: f64,
     gmax: f64,
+    // Max grid height of each BLOCK x BLOCK block of cells, `[by * nbx + bx]`.
+    nbx: usize,
+    nby: usize,
+    bmax: Vec<f64>,
+}
+
+/// Cells per side of the ground's max-height blocks (the coarse level of the ray walk).
+const BLOCK: usize = 4;
+
+fn block_max(heights: &[f64], nx: usize, ny: usize) -> (usize, usize, Vec<f64>) {
+    let nbx = (nx - 1).div_ceil(BLOCK);
+    let nby = (ny - 1).div_ceil(BLOCK);
+    let mut bmax = vec![f64::NEG_INFINITY; nbx * nby];
+    for by in 0..nby {
+        for bx in 0..nbx {
+            let (i0, i1) = (bx * BLOCK, ((bx + 1) * BLOCK).min(nx - 1));
+            let (j0, j1) = (by * BLOCK, ((by + 1) * BLOCK).min(ny - 1));
+            let k = by * nbx + bx;
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    bmax[k] = bmax[k].max(heights[j * nx + i]);
+                }
+            }
+        }
+    }
+    (nbx, nby, bmax)
 }
 
 impl Ground {
@@ -215,7 +269,8 @@ impl Ground {
         crate::error::check_finite("ground_heights", &heights)?;
         let gmin = heights.iter().copied().fold(f64::INFINITY, f64::min);
         let gmax = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Ok(Ground { gx, gy, heights, nx, ny, x0, y0, cell, reflectivity, color, gmin, gmax })
+        let (nbx, nby, bmax) = block_max(&heights, nx, ny);
+        Ok(Ground { gx, gy, heights, nx, ny, x0, y0, cell, reflectivity, color, gmin, gmax, nbx, nby, bmax })
     }
 
     /// A flat ground `z = 0` (tests, benchmarks).
@@ -233,6 +288,9 @@ impl Ground {
             color: [0.35, 0.35, 0.35],
             gmin: 0.0,
             gmax: 0.0,
+            nbx: 1,
+            nby: 1,
+            bmax: vec![0.0],
         }
     }
 
@@ -330,22 +388,57 @@ impl Ground {
             // Starts below the ground.
             return None;
         }
+        if self.gmax == self.gmin {
+            // A flat grid: the ground is the plane z = slope . (x, y) + g.
+            if s1 >= 0.0 {
+                return None;
+            }
+            let t = (self.gmin - s0) / s1;
+            return if t > 0.0 && t < tmax { Some((t, [0.0, 0.0])) } else { None };
+        }
         // Walk the grid cells the ray crosses inside the band (2D DDA over integer grid
         // coordinates u, v; outside the grid the clamped extension is handled as cells too).
         // Along the ray inside one cell the bilinear height is a quadratic in t, so the
-        // first crossing is the smallest root of a quadratic: exact, no tolerance.
+        // first crossing is the smallest root of a quadratic: exact, no tolerance. A coarse
+        // walk over BLOCK x BLOCK blocks first skips every block the ray passes above.
         let u0 = (ray.o[0] - self.x0) / self.cell;
         let v0 = (ray.o[1] - self.y0) / self.cell;
         let du = ray.d[0] / self.cell;
         let dv = ray.d[1] / self.cell;
+        let bs = BLOCK as f64;
+        let (bu0, bv0, bdu, bdv) = (u0 / bs, v0 / bs, du / bs, dv / bs);
         let mut t = ta;
         for _ in 0..1_000_000 {
-            let u = u0 + du * t;
-            let v = v0 + dv * t;
-            let cu = if du >= 0.0 { u.floor() } else { u.ceil() - 1.0 };
-            let cv = if dv >= 0.0 { v.floor() } else { v.ceil() - 1.0 };
-            let tu = if du > 0.0 { (cu + 1.0 - u0) / du } else if du < 0.0 { (cu - u0) / du } else { f64::INFINITY };
-            let tv = if dv > 0.0 { (cv + 1.0 - v0) / dv } else if dv < 0.0 { (cv - v0) / dv } else { f64::INFINITY };
+            let (cu, tu) = dda_cell(bu0, bdu, t);
+            let (cv, tv) = dda_cell(bv0, bdv, t);
+            let t1 = tu.min(tv).min(tb);
+            let bx = (cu.max(0.0) as usize).min(self.nbx - 1);
+            let by = (cv.max(0.0) as usize).min(self.nby - 1);
+            let k = by * self.nbx + bx;
+            // Height above the plane is monotone in t: its smallest value on [t, t1].
+            let s_low = (s0 + s1 * t).min(s0 + s1 * t1);
+            if s_low <= self.bmax[k] + BAND_PAD {
+                if let Some(r) = self.walk_cells(s0, s1, (u0, du), (v0, dv), t, t1) {
+                    return Some(r);
+                }
+            }
+            if t1 >= tb {
+                return None;
+            }
+            t = if t1 > t { t1 } else { t + 1e-12 * (1.0 + t) };
+        }
+        None
+    }
+
+    /// The cell-level walk of [`Ground::intersect_grad`] on `[ta, tb]`.
+    #[inline]
+    fn walk_cells(&self, s0: f64, s1: f64, u: (f64, f64), v: (f64, f64), ta: f64, tb: f64) -> Option<(f64, [f64; 2])> {
+        let (u0, du) = u;
+        let (v0, dv) = v;
+        let mut t = ta;
+        for _ in 0..1_000_000 {
+            let (cu, tu) = dda_cell(u0, du, t);
+            let (cv, tv) = dda_cell(v0, dv, t);
             let t1 = tu.min(tv).min(tb);
             if let Some(r) = self.cell_root(s0, s1, (u0, du, cu), (v0, dv, cv), t, t1) {
                 return Some(r);
@@ -939,6 +1032,18 @@ mod tests {
     }
 
     #[test]
+    fn fast_floor_is_floor() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(2);
+        for _ in 0..100_000 {
+            let x: f64 = rng.random_range(-1e6..1e6);
+            assert_eq!(fast_floor(x), x.floor());
+        }
+        for x in [-2.0, -1.0, -0.5, -0.0, 0.0, 0.5, 1.0, 3.0, -1e-300, 1e15 + 0.5, -(1e15 + 0.5)] {
+            assert_eq!(fast_floor(x), x.floor(), "{x}");
+        }
+    }
+
+    #[test]
     fn axis_aligned_box_analytic() {
         let part = Part::from_box(&[10.0, 0.0, 1.0, 4.0, 2.0, 2.0, 0.0], 3, 0.5, [1.0; 3]);
         let ray = Ray { o: [0.0, 0.0, 1.0], d: [1.0, 0.0, 0.0] };
@@ -1008,10 +1113,18 @@ mod tests {
     fn rough_ground_first_crossing_matches_brute_force() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let (nx, ny) = (41, 41);
-        let heights: Vec<f64> = (0..nx * ny).map(|_| rng.random_range(-0.15..0.15)).collect();
+        let mut heights: Vec<f64> = (0..nx * ny).map(|_| rng.random_range(-0.15..0.15)).collect();
+        // A hill makes the block maxima differ, so the coarse walk prunes (and must not skip
+        // the hill's first crossing).
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (-40.0 + 2.0 * i as f64, -40.0 + 2.0 * j as f64);
+                heights[j * nx + i] += 1.2 * (-((x - 15.0).powi(2) + (y - 5.0).powi(2)) / 60.0).exp();
+            }
+        }
         let g = Ground::new(0.01, -0.02, heights, nx, ny, -40.0, -40.0, 2.0, 0.2, [0.3; 3]).unwrap();
         let mut checked = 0;
-        for _ in 0..300 {
+        for _ in 0..600 {
             let o = [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(1.0..2.5)];
             let az: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             // Mostly grazing rays, the hard case.
@@ -1035,7 +1148,7 @@ mod tests {
                 (a, b) => panic!("disagree: {a:?} vs {b:?}"),
             }
         }
-        assert!(checked > 200);
+        assert!(checked > 400);
     }
 
     #[test]
