@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from wlst import _core
+from wlst.errors import InvalidInputError
 from wlst.models.autolabeler.coder import BoxCoder
 from wlst.models.autolabeler.config import AutolabelerConfig, StageLossWeights
 from wlst.models.autolabeler.nets import NetOutput, StageOutput
@@ -28,26 +29,26 @@ def paired_iou_3d(a: npt.ArrayLike, b: npt.ArrayLike) -> npt.NDArray[np.float32]
     ``spacing`` larger than any pair's extent, so no two pairs overlap and the core's spatial
     index returns exactly the overlapping diagonal pairs. Rows with a non-finite box get 0.
     """
-    a = np.asarray(a, np.float64).reshape(-1, 7).copy()
-    b = np.asarray(b, np.float64).reshape(-1, 7).copy()
-    if a.shape != b.shape:
-        raise ValueError(f"paired_iou_3d: shapes differ {a.shape} vs {b.shape}")
-    n = len(a)
+    pa = np.asarray(a, np.float64).reshape(-1, 7).copy()
+    pb = np.asarray(b, np.float64).reshape(-1, 7).copy()
+    if pa.shape != pb.shape:
+        raise InvalidInputError(f"paired_iou_3d: shapes differ {pa.shape} vs {pb.shape}")
+    n = len(pa)
     out = np.zeros(n, np.float32)
-    ok = np.isfinite(a).all(1) & np.isfinite(b).all(1) & (a[:, 3:6] > 0).all(1) & (b[:, 3:6] > 0).all(1)
+    ok = np.isfinite(pa).all(1) & np.isfinite(pb).all(1) & (pa[:, 3:6] > 0).all(1) & (pb[:, 3:6] > 0).all(1)
     if not ok.any():
         return out
     idx = np.nonzero(ok)[0]
-    a, b = a[idx], b[idx]
-    a[:, :3] -= b[:, :3]
-    b[:, :3] = 0.0
-    half_diag = 0.5 * np.maximum(np.linalg.norm(a[:, 3:6], axis=1), np.linalg.norm(b[:, 3:6], axis=1))
-    reach = np.linalg.norm(a[:, :3], axis=1) + 2 * half_diag
+    pa, pb = pa[idx], pb[idx]
+    pa[:, :3] -= pb[:, :3]
+    pb[:, :3] = 0.0
+    half_diag = 0.5 * np.maximum(np.linalg.norm(pa[:, 3:6], axis=1), np.linalg.norm(pb[:, 3:6], axis=1))
+    reach = np.linalg.norm(pa[:, :3], axis=1) + 2 * half_diag
     spacing = 2.0 * float(reach.max()) + 1.0
     shift = np.arange(len(idx), dtype=np.float64) * spacing
-    a[:, 0] += shift
-    b[:, 0] += shift
-    rows, cols, vals = _core.iou_sparse_pairs(a, b, kind="3d", min_iou=0.0)
+    pa[:, 0] += shift
+    pb[:, 0] += shift
+    rows, cols, vals = _core.iou_sparse_pairs(pa, pb, kind="3d", min_iou=0.0)
     diag = rows == cols
     out[idx[rows[diag]]] = vals[diag]
     return out

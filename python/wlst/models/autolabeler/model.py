@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from wlst import _core
+from wlst.atomic import atomic_write_json
 from wlst.config import from_dict, to_dict
 from wlst.data.frame import Frame
 from wlst.errors import CheckpointError, InvalidInputError
@@ -41,7 +42,7 @@ from wlst.models.autolabeler.frustum import (
 from wlst.models.autolabeler.losses import box_loss
 from wlst.models.autolabeler.nets import AutolabelerNet
 from wlst.selftrain.st3d import greedy_match
-from wlst.train.checkpoint import atomic_write_json, load_checkpoint, save_checkpoint
+from wlst.train.checkpoint import load_checkpoint, save_checkpoint
 
 __all__ = ["AutolabelResult", "Autolabeler", "EpochLog", "match_pseudo_boxes"]
 
@@ -159,7 +160,7 @@ def match_pseudo_boxes(
             continue
         cam = frame.cameras[int(cam_id)]
         iou = _core.hull_box_iou(pb[p_idx], np.asarray(frame.boxes2d)[k_idx], cam.lidar_to_image,
-                                 tuple(float(v) for v in cam.image_size), mode="hull_bbox")
+                                 (float(cam.image_size[0]), float(cam.image_size[1])), mode="hull_bbox")
         r, c = greedy_match(np.asarray(iou, np.float64), min_iou)
         for i, j in zip(r, c):
             used_p[p_idx[i]] = used_2d[k_idx[j]] = True
@@ -269,7 +270,8 @@ class Autolabeler:
     def _box_step(self, fs: FrustumSet, opt: torch.optim.Optimizer) -> tuple[float, float, int]:
         if fs.boxes is None:
             return 0.0, 0.0, 0
-        pts, keys, nu = self._tensors(fs)
+        # the frozen (eval-mode) segmentation is per point, so only the distinct rows are fed
+        pts, keys, nu = self._tensors(fs, int(fs.n_unique.max()))
         with torch.no_grad():
             mask = self.net.foreground(self.net.segment(pts), nu)
         out = self.net.forward_boxes(pts, mask, keys, count=self.config.num_mask_points)

@@ -74,8 +74,10 @@ class FCBN(nn.Module):
         """``(W' (C_out, C_in), b')`` with ``x W'^T + b' == bn(linear(x))`` in eval mode."""
         if self.frozen_wb is not None:
             return self.frozen_wb
-        s = self.bn.weight / torch.sqrt(self.bn.running_var + self.bn.eps)
-        return self.linear.weight * s[:, None], self.bn.bias - self.bn.running_mean * s
+        var, mean = self.bn.running_var, self.bn.running_mean
+        assert var is not None and mean is not None  # track_running_stats is on
+        s = self.bn.weight / torch.sqrt(var + self.bn.eps)
+        return self.linear.weight * s[:, None], self.bn.bias - mean * s
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.training:
