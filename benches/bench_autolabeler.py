@@ -14,7 +14,8 @@ on two inputs: **dense** frustums (2048 distinct points each, the worst case) an
 come). Then the training throughput (frustums/s) of the segmentation and box phases.
 
 Usage: ``python benches/bench_autolabeler.py [--frustums 1000] [--threads 2] [--sim DIR]``.
-Timings depend on the machine's load; run it on an idle machine.
+Wall times depend on the machine's load; the process CPU time printed beside them does much
+less (with ``--threads 1`` it is the time one idle core would take).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from wlst.models.autolabeler import Autolabeler, AutolabelerConfig
+from wlst.models.autolabeler.model import inference_batches
 from wlst.models.autolabeler.frustum import FrustumSet, extract_frustums, frame_rng
 from wlst.models.autolabeler.nets import FCBN, AutolabelerNet, BoxNet
 
@@ -105,33 +107,40 @@ def sim_frustums(root: str, n: int, cfg: AutolabelerConfig) -> FrustumSet:
     return FrustumSet.concat(sets).take(np.arange(min(n, total)))
 
 
-def time_label(al: Autolabeler, fs: FrustumSet, bf16: bool) -> float:
+def _clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t: tuple[float, float]) -> tuple[float, float]:
+    return time.perf_counter() - t[0], time.process_time() - t[1]
+
+
+def time_label(al: Autolabeler, fs: FrustumSet, bf16: bool) -> tuple[float, float]:
     al.config = al.net.config = AutolabelerConfig(inference_bf16=bf16, inference_batch_size=al.config.inference_batch_size)
-    bs = al.config.inference_batch_size
-    order = np.argsort(fs.n_unique, kind="stable")
+    batches = inference_batches(fs.n_unique, al.config.inference_batch_size * al.config.num_points)
     with al.net.frozen(torch.bfloat16 if bf16 else torch.float32), torch.inference_mode():
-        al._infer(fs.take(order[:4]))  # warm-up
-        t = time.perf_counter()
-        for s in range(0, len(fs), bs):
-            al._infer(fs.take(order[s : s + bs]))
-        return time.perf_counter() - t
+        al._infer(fs.take(np.arange(4)))  # warm-up
+        t = _clock()
+        for idx in batches:
+            al._infer(fs.take(idx))
+        return _since(t)
 
 
-def time_plain(net: AutolabelerNet, fs: FrustumSet, bs: int) -> float:
+def time_plain(net: AutolabelerNet, fs: FrustumSet, bs: int) -> tuple[float, float]:
     net.eval()
     with torch.inference_mode():
         plain_forward(net, torch.from_numpy(fs.points[:4]), 1024)
-        t = time.perf_counter()
+        t = _clock()
         for s in range(0, len(fs), bs):
             plain_forward(net, torch.from_numpy(fs.points[s : s + bs]), 1024)
-        return time.perf_counter() - t
+        return _since(t)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frustums", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--sim", default=None, help="simulated dataset folder for realistic frustums")
     ap.add_argument("--no-plain", action="store_true", help="skip the (slow) plain transcription")
     ap.add_argument("--train-frames", type=int, default=0, help="also time training on this many sim frames")
@@ -148,10 +157,11 @@ def main() -> None:
         scale = 1000.0 / len(fs)
         row = {}
         if not args.no_plain:
-            row["plain fp32"] = time_plain(al.net, fs, args.batch) * scale
-        row["wlst fp32"] = time_label(al, fs, False) * scale
-        row["wlst bf16"] = time_label(al, fs, True) * scale
-        print(f"{name}: seconds per 1000 frustums: " + ", ".join(f"{k} {v:.2f}" for k, v in row.items()))
+            row["plain fp32"] = time_plain(al.net, fs, args.batch)
+        row["wlst fp32"] = time_label(al, fs, False)
+        row["wlst bf16"] = time_label(al, fs, True)
+        print(f"{name}: per 1000 frustums, wall s (process CPU s): "
+              + ", ".join(f"{k} {w * scale:.2f} ({c * scale:.2f})" for k, (w, c) in row.items()), flush=True)
     if args.train_frames and args.sim:
         from dataclasses import replace
 

@@ -483,3 +483,18 @@ def test_synthetic_frame_is_consistent() -> None:
     assert len(f.boxes2d) >= 1 and (f.box2d_to_box3d >= 0).all()
     for k, j in enumerate(f.box2d_to_box3d):
         assert _in_box(f.points[_numpy_frustum(f, k, 0.5)], f.boxes3d[j]).sum() > 10
+
+
+def test_inference_batches_cover_every_frustum_within_the_row_budget() -> None:
+    from wlst.models.autolabeler.model import inference_batches
+
+    rng = np.random.default_rng(0)
+    nu = rng.integers(1, 2049, 500)
+    nu[:5] = 2048
+    batches = inference_batches(nu, 64 * 2048)
+    idx = np.concatenate(batches)
+    assert sorted(idx.tolist()) == list(range(500))
+    for b in batches:
+        assert len(b) * nu[b].max() <= 64 * 2048 or len(b) == 1
+    assert len(inference_batches(np.full(3, 4000), 1000)) == 3  # oversized frustums go alone
+    assert inference_batches(np.zeros(0, np.int64), 10) == []

@@ -170,3 +170,25 @@ def test_finetune_bad_arguments(frames: list) -> None:
     # no pseudo boxes at all: nothing to train, no crash
     logs = al.finetune(frames[:2], [np.zeros((0, 7)), np.zeros((0, 7))])
     assert all(l.frustums == 0 for l in logs)
+
+
+def test_loss_falls_on_a_tiny_simulated_dataset(tmp_path) -> None:
+    """The same on frames from the ray-casting simulator, read back through the KITTI reader."""
+    from wlst.data import KittiDataset
+    from wlst.sim.config import preset_by_name
+    from wlst.sim.writer import write_dataset
+
+    write_dataset(tmp_path / "sim", preset_by_name("kitti_like"), 3, seed=0, val_fraction=0.0, workers=1, progress=False)
+    ds = KittiDataset(tmp_path / "sim", classes=("Car",))
+    frames = [ds[i] for i in range(len(ds))]
+    assert sum(int((f.box2d_to_box3d >= 0).sum()) for f in frames) >= 8
+    torch.manual_seed(0)
+    al = Autolabeler(CFG)
+    logs = al.fit(frames, replace(TRAIN, seg_epochs=6, box_epochs=6, lr_decay_every=100))
+    seg = [l.loss for l in logs if l.phase == "seg"]
+    box = [l.loss for l in logs if l.phase == "box"]
+    # three steps an epoch: compare two-epoch means
+    assert np.mean(seg[-2:]) < 0.9 * np.mean(seg[:2])
+    assert np.mean(box[-2:]) < 0.8 * np.mean(box[:2])
+    res = al.label_frames([f.without_3d_labels() for f in frames])
+    assert [len(r) + r.n_empty for r in res] == [len(f.boxes2d) for f in frames]

@@ -167,7 +167,9 @@ class AutolabelerConfig:
         box_weight: ``w`` in ``L = L_iou + w (L_box_1 + L_box_2)`` (2).
         iou_weight: weight of the IoU-head BCE (1).
         dropout: dropout before the last segmentation layer (0.5).
-        inference_batch_size: frustums per forward pass in :meth:`Autolabeler.label_frames`.
+        inference_batch_size: frustums of ``num_points`` rows per forward pass in
+            :meth:`Autolabeler.label_frames` (frustums with fewer distinct points share larger
+            batches with the same row budget; 64 x 2048 rows take ~0.5 GB in float32).
         inference_bf16: run labelling in bfloat16 autocast (faster on CPUs with AVX512-BF16;
             off by default so labels match the float32 training exactly).
         seed: seed of the per-frame point sampling at inference (deterministic labels).
@@ -192,7 +194,7 @@ class AutolabelerConfig:
     box_weight: float = 2.0
     iou_weight: float = 1.0
     dropout: float = 0.5
-    inference_batch_size: int = 128
+    inference_batch_size: int = 64
     inference_bf16: bool = False
     seed: int = 0
     train: AutolabelerTrainConfig = field(default_factory=AutolabelerTrainConfig)

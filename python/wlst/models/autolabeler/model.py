@@ -44,7 +44,7 @@ from wlst.models.autolabeler.nets import AutolabelerNet
 from wlst.selftrain.st3d import greedy_match
 from wlst.train.checkpoint import load_checkpoint, save_checkpoint
 
-__all__ = ["AutolabelResult", "Autolabeler", "EpochLog", "match_pseudo_boxes"]
+__all__ = ["AutolabelResult", "Autolabeler", "EpochLog", "inference_batches", "match_pseudo_boxes"]
 
 CHECKPOINT_NAME = "autolabeler.safetensors"
 CONFIG_NAME = "autolabeler.json"
@@ -167,6 +167,26 @@ def match_pseudo_boxes(
             out_p.append(int(p_idx[i]))
             out_2d.append(int(k_idx[j]))
     return np.array(out_2d, np.int64), np.array(out_p, np.int64)
+
+
+def inference_batches(n_unique: npt.ArrayLike, max_rows: int) -> list[npt.NDArray[np.int64]]:
+    """Group frustums for inference: sorted by distinct-point count, cut so that each batch's
+    ``len(batch) * max(n_unique in batch)`` rows stay within ``max_rows`` (small frustums share
+    large batches, the padding to the batch's longest frustum stays small, memory is bounded).
+
+    Returns index arrays into ``n_unique`` (every index exactly once).
+    """
+    nu = np.asarray(n_unique, np.int64).reshape(-1)
+    order = np.argsort(nu, kind="stable")
+    out: list[npt.NDArray[np.int64]] = []
+    start = 0
+    for j in range(len(order)):
+        if (j + 1 - start) * int(nu[order[j]]) > max_rows and j > start:
+            out.append(order[start:j])
+            start = j
+    if start < len(order):
+        out.append(order[start:])
+    return out
 
 
 def _epoch_seed(seed: int, phase: str, epoch: int, round_index: int = 0) -> list[int]:
@@ -564,9 +584,8 @@ class Autolabeler:
             if not pool:
                 return
             allf = FrustumSet.concat(pool)
-            order = np.argsort(allf.n_unique, kind="stable")  # similar sizes share a batch
-            for s in range(0, len(order), bs):
-                part = allf.take(order[s : s + bs])
+            for idx in inference_batches(allf.n_unique, bs * cfg.num_points):
+                part = allf.take(idx)
                 bx, sc = self._infer(part)
                 for fi in np.unique(part.frame_index):
                     sel = part.frame_index == fi
@@ -584,7 +603,7 @@ class Autolabeler:
                 if fs is not None:
                     pool.append(fs)
                     pooled += len(fs)
-                if pooled >= 4 * bs:
+                if pooled >= 8 * bs:
                     flush()
             flush()
         out = []
