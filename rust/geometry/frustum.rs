@@ -9,11 +9,20 @@
 //! `x1 <= u < x2` and `y1 <= v < y2` (half-open, so a pixel grid tiles without overlap).
 //! Boxes with `x2 <= x1` or `y2 <= y1` hold no points.
 //!
-//! One pass over the points: each point is projected once and looked up in a coarse
-//! uniform grid over the union of the boxes' extents; each grid cell lists the boxes that
-//! may cover it (conservatively, one cell of margin), and only those are tested exactly.
-//! Points are processed in chunks in parallel on the current rayon pool; the per-chunk hits
-//! are merged in chunk order, so every box's indices come out ascending.
+//! One pass over the points, in chunks of 8192 run in parallel on the current rayon pool:
+//! 1. a branch-free, vectorised flag pass (runtime AVX2 / AVX-512 dispatch) computes the
+//!    depth and the homogeneous pixel coordinates of every point and keeps those in front
+//!    of `min_depth` and inside the union of the boxes, tested without divisions against a
+//!    slightly widened union (conservative: it never drops a point the exact test keeps);
+//! 2. the kept points (typically 10 %) are projected exactly (f64 divisions);
+//! 3. up to 64 boxes: each box that meets the kept points' extent is tested against them in
+//!    one vectorised pass, which yields its indices already sorted; more boxes: a coarse
+//!    uniform grid over the union lists, per cell, the boxes that may cover it (the cell
+//!    ranges use the very rounding of the point lookup, so no margin is needed), and a
+//!    stable counting sort groups the hits by box.
+//!
+//! The chunks' results are concatenated per box in chunk order, so every box's indices
+//! come out ascending, independent of the thread count.
 
 use rayon::prelude::*;
 
@@ -149,14 +158,16 @@ struct ChunkHits {
 struct Scratch {
     flags: Vec<u8>,
     cand: Vec<u32>,
-    uv: Vec<[f64; 2]>,
+    us: Vec<f64>,
+    vs: Vec<f64>,
+    mask: Vec<u8>,
     hits: Vec<(u32, u32)>,
     cursor: Vec<u32>,
 }
 
 impl Scratch {
     fn new() -> Self {
-        Scratch { flags: vec![0; CHUNK], cand: vec![0; CHUNK], uv: vec![[0.0; 2]; CHUNK], hits: vec![(0, 0); 1024], cursor: Vec::new() }
+        Scratch { flags: vec![0; CHUNK], cand: vec![0; CHUNK], us: Vec::new(), vs: Vec::new(), mask: Vec::new(), hits: Vec::with_capacity(1024), cursor: Vec::new() }
     }
 }
 
@@ -228,23 +239,87 @@ fn flag_base<T: Copy + Into<f64>, const C: usize>(pts: &[T], pf: &Prefilter, fla
 fn flag_isa<T: Copy + Into<f64>, const C: usize>(pts: &[T], pf: &Prefilter, flags: &mut [u8]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
+        if has_avx512() {
             // SAFETY: the features were detected on this CPU just above.
             unsafe { flag_avx512::<T, C>(pts, pf, flags) };
             return;
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if has_avx2() {
             // SAFETY: the features were detected on this CPU just above.
             unsafe { flag_avx2::<T, C>(pts, pf, flags) };
             return;
         }
     }
     flag_base::<T, C>(pts, pf, flags)
+}
+
+/// Up to this many boxes, each chunk tests every box against its candidate points with a
+/// vectorised pass per box; beyond, the grid's per-cell candidate lists are used.
+const DENSE_MAX_BOXES: usize = 64;
+
+/// `mask[i] = x1 <= us[i] < x2 && y1 <= vs[i] < y2` for `r = [x1, y1, x2, y2]` (branch-free,
+/// vectorised).
+#[inline(always)]
+fn box_mask_kernel(us: &[f64], vs: &[f64], r: [f64; 4], mask: &mut [u8]) {
+    for ((m, &u), &v) in mask.iter_mut().zip(us).zip(vs) {
+        *m = ((r[0] <= u) & (u < r[2]) & (r[1] <= v) & (v < r[3])) as u8;
+    }
+}
+
+/// [`box_mask_kernel`] for AVX-512.
+///
+/// # Safety
+/// The CPU must support the enabled features (checked by the caller).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+unsafe fn box_mask_avx512(us: &[f64], vs: &[f64], r: [f64; 4], mask: &mut [u8]) {
+    box_mask_kernel(us, vs, r, mask)
+}
+
+/// [`box_mask_kernel`] for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA (checked by the caller).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn box_mask_avx2(us: &[f64], vs: &[f64], r: [f64; 4], mask: &mut [u8]) {
+    box_mask_kernel(us, vs, r, mask)
+}
+
+/// Runtime CPU dispatch of [`box_mask_kernel`] (comparisons only: identical results).
+fn box_mask(us: &[f64], vs: &[f64], r: [f64; 4], mask: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() {
+            // SAFETY: the features were detected on this CPU.
+            unsafe { box_mask_avx512(us, vs, r, mask) };
+            return;
+        }
+        if has_avx2() {
+            // SAFETY: the features were detected on this CPU.
+            unsafe { box_mask_avx2(us, vs, r, mask) };
+            return;
+        }
+    }
+    box_mask_kernel(us, vs, r, mask)
+}
+
+/// AVX-512 F/VL/BW/DQ and FMA are available.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// AVX2 and FMA are available.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 /// Flag a block of points with `cols` values each (constant-column builds for the usual
@@ -292,78 +367,132 @@ where
     let m = *lidar_to_image;
     let pf = Prefilter { m, bounds: grid.prefilter(), min_depth };
     let chunk_rows = CHUNK;
-    let results: Vec<Result<ChunkHits, BadPoint>> = points[..n * cols]
-        .par_chunks(chunk_rows * cols)
-        .enumerate()
-        .map_init(Scratch::new, |sc, (ci, chunk)| {
-            let rows = chunk.len() / cols;
-            let flags = &mut sc.flags[..rows];
-            flag_block(chunk, cols, &pf, flags);
-            // The stages below avoid data-dependent branches and per-chunk allocations
-            // (both cost more than the arithmetic here).
-            // 1. compact the flagged points
-            let cand = &mut sc.cand[..rows];
-            let mut nc = 0usize;
-            let mut all = 0u8;
-            for (li, &f) in flags.iter().enumerate() {
-                cand[nc] = li as u32;
+    let process = |sc: &mut Scratch, ci: usize, chunk: &[T]| -> Result<ChunkHits, BadPoint> {
+        let rows = chunk.len() / cols;
+        let flags = &mut sc.flags[..rows];
+        flag_block(chunk, cols, &pf, flags);
+        // 1. compact the flagged points (branch-free inside a word of eight flags)
+        let cand = &mut sc.cand[..rows];
+        let mut nc = 0usize;
+        let mut all = 0u8;
+        for (wi, word) in flags.chunks(8).enumerate() {
+            // most words of eight flags are all zero: skip them
+            if let Ok(w8) = <[u8; 8]>::try_from(word) {
+                if u64::from_ne_bytes(w8) == 0 {
+                    continue;
+                }
+            }
+            for (j, &f) in word.iter().enumerate() {
+                cand[nc] = (wi * 8 + j) as u32;
                 nc += (f != 0) as usize;
                 all |= f;
             }
-            if all & FLAG_BAD != 0 {
-                let li = flags.iter().position(|&f| f & FLAG_BAD != 0).unwrap_or(0);
-                return Err(BadPoint(ci * chunk_rows + li));
+        }
+        if all & FLAG_BAD != 0 {
+            let li = flags.iter().position(|&f| f & FLAG_BAD != 0).unwrap_or(0);
+            return Err(BadPoint(ci * chunk_rows + li));
+        }
+        let cand = &cand[..nc];
+        // 2. exact pixel coordinates: the same f64 expressions as the flag pass, then true
+        //    divisions (independent across points, so they pipeline)
+        if sc.us.len() < nc {
+            sc.us.resize(nc, 0.0);
+            sc.vs.resize(nc, 0.0);
+        }
+        let (us, vs) = (&mut sc.us[..nc], &mut sc.vs[..nc]);
+        let (mut umin, mut umax, mut vmin, mut vmax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for ((ou, ov), &li) in us.iter_mut().zip(vs.iter_mut()).zip(cand.iter()) {
+            let li = li as usize;
+            if let Some(p) = chunk.get(li * cols..li * cols + 3) {
+                let (x, y, z): (f64, f64, f64) = (p[0].into(), p[1].into(), p[2].into());
+                let d = m[8] * x + m[9] * y + m[10] * z + m[11];
+                let (u, v) = ((m[0] * x + m[1] * y + m[2] * z + m[3]) / d, (m[4] * x + m[5] * y + m[6] * z + m[7]) / d);
+                (*ou, *ov) = (u, v);
+                umin = umin.min(u);
+                umax = umax.max(u);
+                vmin = vmin.min(v);
+                vmax = vmax.max(v);
             }
-            let cand = &cand[..nc];
-            // 2. exact pixel coordinates: the same f64 expressions as the flag pass, then true
-            //    divisions (independent across points, so they pipeline)
-            let uv = &mut sc.uv[..nc];
-            for (o, &li) in uv.iter_mut().zip(cand.iter()) {
-                let li = li as usize;
-                if let Some(p) = chunk.get(li * cols..li * cols + 3) {
-                    let (x, y, z): (f64, f64, f64) = (p[0].into(), p[1].into(), p[2].into());
-                    let d = m[8] * x + m[9] * y + m[10] * z + m[11];
-                    *o = [(m[0] * x + m[1] * y + m[2] * z + m[3]) / d, (m[4] * x + m[5] * y + m[6] * z + m[7]) / d];
+        }
+        let base = (ci * chunk_rows) as i64;
+        let mut off = vec![0u32; k + 1];
+        let mut idx: Vec<i64> = Vec::new();
+        if k <= DENSE_MAX_BOXES {
+            // 3a. few boxes: one vectorised pass over the candidates per box (skipping the
+            //     boxes that miss the candidates' extent); indices come out sorted.
+            if sc.mask.len() < nc {
+                sc.mask.resize(nc, 0);
+            }
+            let mask = &mut sc.mask[..nc];
+            for b in 0..k {
+                let r = grid.rect(b as u32);
+                if r[0] <= umax && r[2] > umin && r[1] <= vmax && r[3] > vmin && r[2] > r[0] && r[3] > r[1] {
+                    box_mask(us, vs, r, mask);
+                    for (wi, word) in mask.chunks(8).enumerate() {
+                        if let Ok(w8) = <[u8; 8]>::try_from(word) {
+                            if u64::from_ne_bytes(w8) == 0 {
+                                continue;
+                            }
+                        }
+                        for (j, &f) in word.iter().enumerate() {
+                            if f != 0 {
+                                idx.push(base + cand[wi * 8 + j] as i64);
+                            }
+                        }
+                    }
                 }
+                off[b + 1] = idx.len() as u32;
             }
-            // 3. exact box tests against the cell's candidates, hits appended branch-free
+        } else {
+            // 3b. many boxes: the grid cell's candidates only, then a stable counting sort
             let hits = &mut sc.hits;
-            let mut nh = 0usize;
-            let mut off = vec![0u32; k + 1];
-            for (&[u, v], &li) in uv.iter().zip(cand.iter()) {
-                let list = grid.candidates(u, v);
-                if hits.len() < nh + list.len() {
-                    hits.resize(2 * (nh + list.len()), (0, 0));
-                }
-                for &b in list {
+            hits.clear();
+            for ((&u, &v), &li) in us.iter().zip(vs.iter()).zip(cand.iter()) {
+                for &b in grid.candidates(u, v) {
                     let r = grid.rect(b);
-                    let inside = (r[0] <= u) & (u < r[2]) & (r[1] <= v) & (v < r[3]);
-                    hits[nh] = (b, li);
-                    nh += inside as usize;
-                    off[b as usize + 1] += inside as u32;
+                    if r[0] <= u && u < r[2] && r[1] <= v && v < r[3] {
+                        hits.push((b, li));
+                        off[b as usize + 1] += 1;
+                    }
                 }
             }
-            // 4. stable counting sort by box -> the chunk's local CSR
             for b in 0..k {
                 off[b + 1] += off[b];
             }
             let cursor = &mut sc.cursor;
             cursor.clear();
             cursor.extend_from_slice(&off[..k]);
-            let mut idx = vec![0i64; nh];
-            let base = (ci * chunk_rows) as i64;
-            for &(b, li) in &hits[..nh] {
+            idx = vec![0i64; hits.len()];
+            for &(b, li) in hits.iter() {
                 let c = &mut cursor[b as usize];
                 idx[*c as usize] = base + li as i64;
                 *c += 1;
             }
-            Ok(ChunkHits { off, idx })
+        }
+        Ok(ChunkHits { off, idx })
+    };
+    // A few contiguous runs of chunks per thread, each with one set of buffers (allocating
+    // and zeroing them per chunk cost more than the work).
+    let nchunks = n.div_ceil(chunk_rows);
+    let ntasks = (2 * rayon::current_num_threads()).clamp(1, nchunks);
+    let per_task = nchunks.div_ceil(ntasks);
+    let results: Vec<Result<Vec<ChunkHits>, BadPoint>> = (0..ntasks)
+        .into_par_iter()
+        .map(|t| {
+            let mut sc = Scratch::new();
+            let end = ((t + 1) * per_task).min(nchunks);
+            (t * per_task..end)
+                .map(|ci| {
+                    let rows = (ci * chunk_rows)..((ci + 1) * chunk_rows).min(n);
+                    process(&mut sc, ci, &points[rows.start * cols..rows.end * cols])
+                })
+                .collect()
         })
         .collect();
-    let mut chunks = Vec::with_capacity(results.len());
+    let mut chunks = Vec::with_capacity(nchunks);
     for r in results {
         match r {
-            Ok(c) => chunks.push(c),
+            Ok(c) => chunks.extend(c),
             Err(BadPoint(i)) => {
                 let row = &points[i * cols..i * cols + 3];
                 return Err(match row.iter().position(|v| !(*v).into().is_finite()) {
@@ -454,6 +583,29 @@ mod tests {
         let c = frustum_points(&pts, 3, &PINHOLE, &boxes, 0.0).unwrap();
         assert_eq!(split(&c), brute(&pts, &PINHOLE, &boxes, 0.0));
         assert_eq!(c.offsets.len(), 6);
+    }
+
+    #[test]
+    fn many_boxes_use_the_grid_and_match_brute_force() {
+        let mut pts = Vec::new();
+        for i in 0..120 {
+            for j in 0..90 {
+                for z in [0.7, 1.0, 2.5] {
+                    pts.extend_from_slice(&[(i as f64 - 60.0) * 0.11 * z, (j as f64 - 45.0) * 0.13 * z, z]);
+                }
+            }
+        }
+        // 150 boxes (> DENSE_MAX_BOXES): overlapping, nested, degenerate
+        let mut boxes = Vec::new();
+        for b in 0..150 {
+            let x = ((b * 37) % 101) as f64 / 10.0 - 5.0;
+            let y = ((b * 53) % 89) as f64 / 10.0 - 4.5;
+            let w = if b % 17 == 0 { 0.0 } else { 0.2 + ((b * 7) % 13) as f64 / 5.0 };
+            boxes.extend_from_slice(&[x, y, x + w, y + 0.3 + ((b * 11) % 7) as f64 / 4.0]);
+        }
+        let c = frustum_points(&pts, 3, &PINHOLE, &boxes, 0.0).unwrap();
+        assert_eq!(split(&c), brute(&pts, &PINHOLE, &boxes, 0.0));
+        assert!(c.indices.len() > 1000);
     }
 
     #[test]

@@ -31,7 +31,8 @@ pub fn read_projection(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 12]
 /// input is read without a copy). lidar_to_image: (3, 4) projection (KITTI
 /// `P2 @ R0_rect @ Tr_velo_to_cam`). boxes2d: (K, 4) `[x1, y1, x2, y2]` pixels.
 /// Point i is in box k when depth > min_depth, x1 <= u < x2 and y1 <= v < y2, with
-/// `(u, v, depth)` computed in float64.
+/// `(u, v, depth)` computed in float64. Only the first three columns are read; a NaN/inf
+/// among them is an error naming `points` (with the flat index).
 /// Returns `(offsets (K+1,) int64, indices int64)`: box k holds
 /// `indices[offsets[k]:offsets[k+1]]`, ascending.
 #[pyfunction]

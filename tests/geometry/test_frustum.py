@@ -81,6 +81,14 @@ def test_real_kitti_frame(shared_data: Path, kitti_m: np.ndarray) -> None:
     assert all(len(r) > 0 for r in ref[:7])  # every Car box holds points
 
 
+@pytest.mark.parametrize("k", [63, 64, 65, 300])
+def test_many_boxes(kitti_m: np.ndarray, k: int) -> None:
+    """Both strategies: a vectorised pass per box (<= 64 boxes) and the grid of candidate
+    boxes (more)."""
+    pts, b2 = random_scene(np.random.default_rng(k), 40_000, k)
+    assert_same(wlst.frustum_points(pts.astype(np.float32), kitti_m, b2, min_depth=1.0), reference(pts.astype(np.float32), kitti_m, b2, 1.0))
+
+
 @pytest.mark.parametrize("cols", [3, 4, 5, 6, 7])
 def test_column_counts(kitti_m: np.ndarray, cols: int) -> None:
     pts, b2 = random_scene(np.random.default_rng(cols), 20_000, 10, cols)

@@ -33,3 +33,30 @@ def test_state_and_metrics(tmp_path: Path) -> None:
         f.write('{"stage": "x", "ep')  # torn by kill -9
     recs = list(r.metrics())
     assert [m["epoch"] for m in recs] == [0, 1]
+
+
+def test_keyed_records_and_torn_line_then_append(tmp_path: Path) -> None:
+    r = RunDir(tmp_path)
+    r.create({}, resume=False)
+    r.log({"key": "eval/a/epoch1", "ap": 1.0})
+    r.log({"key": "eval/a/epoch2", "ap": 2.0})
+    with open(tmp_path / "metrics.jsonl", "a") as f:
+        f.write('{"key": "eval/a/epoch3", "a')  # torn by kill -9
+    # the redone stage logs its records again: the torn line cannot swallow the new one,
+    # and a repeated key replaces the first record in place
+    r.log({"key": "eval/a/epoch2", "ap": 2.5})
+    r.log({"key": "eval/a/epoch3", "ap": 3.0})
+    recs = list(r.metrics())
+    assert [(m["key"], m["ap"]) for m in recs] == [("eval/a/epoch1", 1.0), ("eval/a/epoch2", 2.5), ("eval/a/epoch3", 3.0)]
+    assert r.logged_keys() == {"eval/a/epoch1", "eval/a/epoch2", "eval/a/epoch3"}
+
+
+def test_resume_ignores_methods_and_names_the_difference(tmp_path: Path) -> None:
+    r = RunDir(tmp_path / "run")
+    r.create({"methods": ["wlst"], "selftrain": {"epochs": 5, "lr": 0.001}}, resume=False)
+    RunDir(tmp_path / "run").create({"methods": ["st3d"], "selftrain": {"epochs": 5, "lr": 0.001}}, resume=True)
+    with pytest.raises(ConfigError, match=r"selftrain\.epochs"):
+        RunDir(tmp_path / "run").create({"methods": ["wlst"], "selftrain": {"epochs": 6, "lr": 0.001}}, resume=True)
+    assert RunDir(tmp_path / "run").config()["methods"] == ["wlst"]
+    with pytest.raises(ConfigError, match="config.json missing"):
+        RunDir(tmp_path / "none").config()

@@ -89,7 +89,7 @@ def evaluate_on_target(
         else:
             gt_annos.append(lidar_boxes_to_kitti(f.boxes3d, cam, list(f.names), truncated=np.zeros(len(f.boxes3d)),
                                                  occluded=np.zeros(len(f.boxes3d)), frame_id=f.frame_id))
-    res = kitti_eval(gt_annos, pred_annos, classes=("Car",))
+    res = kitti_eval(gt_annos, pred_annos, classes=("Car",))  # type: ignore[arg-type]
     return TargetScore(
         res.get("Car", "standard", "bev", "moderate", "AP_R40"),
         res.get("Car", "standard", "3d", "moderate", "AP_R40"),

@@ -20,6 +20,11 @@ from typing import Any
 __all__ = ["plot_ap_over_epochs", "plot_pseudo_label_quality"]
 
 
+def _f(v: Any) -> float:
+    """A plotted value: None (no boxes to score) becomes NaN, which matplotlib leaves out."""
+    return float("nan") if v is None else float(v)
+
+
 def _plt() -> Any:
     import matplotlib
 
@@ -62,7 +67,7 @@ def plot_ap_over_epochs(records: Iterable[Mapping[str, Any]], path: str | Path, 
     series: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
     for r in records:
         if r.get("kind") == "eval" and "epoch" in r:
-            series[str(r["method"])].append((int(r["epoch"]), float(r["ap_bev"]), float(r["ap_3d"])))
+            series[str(r["method"])].append((int(r["epoch"]), _f(r.get("ap_bev")), _f(r.get("ap_3d"))))
     if not series:
         return None
     return _two_panel(series, path, "epoch", ("AP_BEV R40 @0.7 (%)", "AP_3D R40 @0.7 (%)"), title)
@@ -74,7 +79,7 @@ def plot_pseudo_label_quality(records: Iterable[Mapping[str, Any]], path: str | 
     for r in records:
         if r.get("kind") == "pseudo_labels":
             key = f"{r['method']}/{r['source']}"
-            series[key].append((int(r["round"]), float(r["recall"]), float(r["precision"])))
+            series[key].append((int(r["round"]), _f(r.get("recall")), _f(r.get("precision"))))
     if not series:
         return None
     return _two_panel(series, path, "round", ("pseudo-label recall @0.7 (%)", "pseudo-label precision @0.7 (%)"), title)

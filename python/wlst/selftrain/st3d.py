@@ -77,10 +77,10 @@ def memory_ensemble(old: FramePseudoLabels, new: FramePseudoLabels, cfg: ST3DCon
     if len(old) == 0:
         return new
     if len(new) == 0:
-        misses = old.misses + 1
+        counted = old.misses + 1
         out = FramePseudoLabels(old.boxes, old.scores, old.probs, old.source,
-                                old.ignore | (misses >= cfg.ignore_misses), misses.astype(np.int16))
-        return out.select(misses < cfg.remove_misses)
+                                old.ignore | (counted >= cfg.ignore_misses), counted.astype(np.int16))
+        return out.select(counted < cfg.remove_misses)
     iou = _core.iou_3d(old.boxes, new.boxes)
     ro, cn = greedy_match(iou, cfg.match_iou)
     boxes, scores, probs, source, ignore, misses = [], [], [], [], [], []

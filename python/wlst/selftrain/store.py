@@ -154,7 +154,7 @@ class PseudoLabelSet:
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
         def cat(name: str, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
-            parts = [np.asarray(getattr(lab, name), dtype) for lab in self.labels]
+            parts: list[np.ndarray] = [np.asarray(getattr(lab, name), dtype) for lab in self.labels]
             return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype)
 
         arrays = {

@@ -1,0 +1,300 @@
+"""``wlst pretrain | selftrain | pseudo-label | compare | demo``: the framework's commands.
+
+Every command works on a run directory (``--out``): it is created with the resolved config
+(``config.json``) and continued with ``--resume`` (which also takes the config from it, so
+``wlst selftrain --out runs/x --resume --method st3d`` runs another method on the same
+pre-trained models). A run killed at any moment (``kill -9``) continues from its last
+checkpoint with ``--resume``.
+
+The experiment config comes from ``--config FILE`` (a ``config.json``), from the run
+directory (``--resume``), or from a demo profile (``--profile``, default ``quick``) with the
+datasets given by ``--source`` / ``--target``; ``--set key=value`` overrides any field
+(``--set selftrain.epochs=10 --set detector.arch=centerpillars``).
+
+Under ``torchrun --nproc-per-node N -m wlst selftrain ...`` detector training runs DDP and
+pseudo-labelling is sharded over the ranks; rank 0 prints and writes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+_EXAMPLES = """examples:
+  wlst demo --quick                                   # simulate, train, compare (minutes)
+  wlst pretrain --source data/waymo --target data/kitti --out runs/w2k
+  wlst selftrain --out runs/w2k --resume --method wlst --fusion nms
+  torchrun --nproc-per-node 2 -m wlst selftrain --out runs/w2k --resume --method st3d
+  wlst pseudo-label --out runs/w2k --resume --method wlst --round 2 --export-kitti runs/w2k/kitti
+  wlst compare --out runs/w2k --resume --methods source_only,sn,st3d_sn,wlst,oracle
+"""
+
+
+def _common(p: argparse.ArgumentParser, out_default: str | None = None, data: bool = True) -> None:
+    g = p.add_argument_group("run directory and config")
+    g.add_argument("--out", default=out_default, required=out_default is None, metavar="DIR",
+                   help="run directory" + (f" (default {out_default})" if out_default else ""))
+    g.add_argument("--resume", action="store_true",
+                   help="continue the run in --out (killed or finished) with its stored config.json")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a config field, e.g. --set selftrain.epochs=10 (repeatable)")
+    if data:
+        g.add_argument("--config", metavar="FILE", help="experiment config JSON (e.g. another run's config.json)")
+        g.add_argument("--profile", default="quick", choices=("tiny", "quick", "default"),
+                       help="training settings of a demo profile when no --config (default quick)")
+        g.add_argument("--source", metavar="DIR", help="source dataset folder (3D labels)")
+        g.add_argument("--target", metavar="DIR", help="target dataset folder (2D labels used; 3D only to evaluate)")
+        g.add_argument("--source-format", default="waymo", choices=("waymo", "kitti"),
+                       help="source layout: multi-camera Waymo-converter (default) or KITTI")
+        g.add_argument("--target-format", default="kitti", choices=("waymo", "kitti"), help="target layout")
+        g.add_argument("--protocol", default=None, choices=("kitti", "ring"),
+                       help="target evaluation: KITTI (front-camera FoV, moderate) or ring view "
+                            "(default: kitti for a KITTI target)")
+    r = p.add_argument_group("execution")
+    r.add_argument("--threads", type=int, default=None, metavar="N", help="torch / wlst threads per process")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _threads(args: argparse.Namespace) -> None:
+    if args.threads is None:
+        return
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    import torch
+
+    import wlst
+
+    torch.set_num_threads(args.threads)
+    setter = getattr(wlst, "set_num_threads", None)
+    if setter is not None:
+        setter(args.threads)
+
+
+def _config(args: argparse.Namespace) -> Any:
+    """The experiment config of a command (see the module docstring)."""
+    from dataclasses import replace
+
+    from wlst.config import apply_overrides, from_dict
+    from wlst.errors import ConfigError
+    from wlst.selftrain.demo import PROFILES
+    from wlst.selftrain.methods import DataConfig, ExperimentConfig
+    from wlst.selftrain.run_dir import RunDir
+
+    stored = Path(args.out) / "config.json"
+    if args.config:
+        try:
+            data = json.loads(Path(args.config).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ConfigError(f"--config {args.config}: cannot read a JSON config ({e})") from None
+        cfg = from_dict(ExperimentConfig, data)
+    elif args.resume and stored.exists():
+        cfg = from_dict(ExperimentConfig, RunDir(args.out).config())
+    elif args.source and args.target:
+        for flag, d in (("--source", args.source), ("--target", args.target)):
+            if not Path(d).is_dir():
+                raise ConfigError(f"{flag} {d}: no such dataset folder")
+        protocol = args.protocol or ("kitti" if args.target_format == "kitti" else "ring")
+        data = DataConfig(str(Path(args.source).resolve()), str(Path(args.target).resolve()),
+                          args.source_format, args.target_format, protocol)  # type: ignore[arg-type]
+        cfg = replace(PROFILES[args.profile].experiment, data=data)
+    elif args.resume:
+        raise ConfigError(f"--resume: {args.out} holds no run (config.json missing)")
+    else:
+        raise ConfigError("give the datasets (--source DIR --target DIR), a --config FILE, "
+                          "or --resume an existing --out")
+    return apply_overrides(cfg, args.overrides)
+
+
+def _experiment(args: argparse.Namespace, methods: tuple[str, ...] | None = None) -> Any:
+    from dataclasses import replace
+
+    from wlst.selftrain.framework import Experiment
+
+    _threads(args)
+    cfg = _config(args)
+    if methods is not None:
+        cfg = replace(cfg, methods=methods)
+    return Experiment(cfg, args.out, resume=args.resume, progress=not args.quiet)
+
+
+def _print_tables(exp: Any, results: dict[str, Any]) -> None:
+    from wlst.selftrain.report import format_pseudo_label_table, format_results_table
+
+    if not exp.main:
+        return
+    print()
+    print(format_results_table(results, "R40 @0.7, moderate" if exp.cfg.data.target_protocol == "kitti"
+                               else "R40 @0.7, ring view"))
+    pl = format_pseudo_label_table(results, exp.cfg.quality_iou)
+    if pl:
+        print()
+        print(pl)
+    print(f"\nrun directory: {exp.run.root}  (results.json, metrics.jsonl, plots/)")
+
+
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+# ---------------------------------------------------------------------------------------
+def _cmd_pretrain(args: argparse.Namespace) -> int:
+    from wlst.errors import ConfigError
+
+    what = _split(args.what)
+    bad = [w for w in what if w not in ("ros", "sn", "autolabeler")]
+    if bad or not what:
+        raise ConfigError(f"--what: expected a comma list of ros, sn, autolabeler; got {args.what!r}")
+    exp = _experiment(args, methods=())
+    for w in what:
+        path = exp.pretrained_autolabeler() if w == "autolabeler" else exp.pretrained_detector(w)
+        if exp.main:
+            print(f"pre-trained {w}: {path}")
+    return 0
+
+
+def _cmd_selftrain(args: argparse.Namespace) -> int:
+    from wlst.selftrain.methods import method_for
+
+    name = method_for(args.method, args.fusion)
+    exp = _experiment(args, methods=(name,))
+    results = exp.run_all()
+    _print_tables(exp, results)
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from wlst.selftrain.methods import method_for
+
+    methods = tuple(method_for(m) for m in _split(args.methods))
+    if not methods:
+        raise ValueError("--methods: give at least one method")
+    exp = _experiment(args, methods=methods)
+    results = exp.run_all()
+    _print_tables(exp, results)
+    return 0
+
+
+def _cmd_pseudo_label(args: argparse.Namespace) -> int:
+    from wlst.errors import ConfigError
+    from wlst.selftrain.methods import method_for
+    from wlst.selftrain.report import format_pseudo_label_table
+    from wlst.selftrain.store import PseudoLabelStore, export_kitti
+
+    name = method_for(args.method, args.fusion)
+    exp = _experiment(args, methods=())
+    if args.round is None:
+        store = exp.pseudo_label_pretrained(name)
+        shown, rnd = f"pretrained_{name}", 0
+    else:
+        store = PseudoLabelStore(exp.run.pseudo_labels / name)
+        if args.round not in store.rounds():
+            raise ConfigError(f"{store.root}: no round {args.round} (rounds on disk: {store.rounds() or 'none'}); "
+                              f"run `wlst selftrain --out {args.out} --resume --method {args.method}` first")
+        shown, rnd = name, args.round
+    if not exp.main:
+        return 0
+    plset = store.load(rnd)
+    print(f"pseudo-labels {shown} round {rnd}: {plset.num_boxes} boxes on {len(plset)} frames -> {store.path(rnd)}")
+    pl = {r["source"]: {"recall": r["recall"], "precision": r["precision"]} for r in exp.run.metrics()
+          if r.get("kind") == "pseudo_labels" and r.get("method") == shown and int(r["round"]) == rnd}
+    table = format_pseudo_label_table({"pseudo_labels": pl}, exp.cfg.quality_iou)
+    if table:
+        print(table)
+    if args.export_kitti:
+        out = export_kitti(plset, exp.target_train(), args.export_kitti)
+        print(f"KITTI label files: {out}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import time
+
+    from wlst.selftrain.demo import PROFILES, run_demo
+    from wlst.selftrain.methods import method_for
+    from wlst.selftrain.report import format_pseudo_label_table, format_results_table
+    from wlst.train import distributed as D
+
+    _threads(args)
+    name = "tiny" if args.tiny else "quick" if args.quick else args.profile
+    profile = PROFILES[name]
+    methods = tuple(method_for(m) for m in _split(args.methods)) if args.methods else None
+    main = D.init_distributed().is_main
+    t0 = time.perf_counter()
+    results = run_demo(profile, args.out, resume=args.resume, overrides=args.overrides, methods=methods,
+                       progress=not args.quiet, log=print if main else (lambda s: None))
+    if main:
+        print()
+        print(format_results_table(results))
+        pl = format_pseudo_label_table(results)
+        if pl:
+            print()
+            print(pl)
+        print(f"\n{profile.name} demo: {time.perf_counter() - t0:.0f} s; results in {Path(args.out) / 'results.json'}, "
+              f"plots in {Path(args.out) / 'plots'}")
+    return 0
+
+
+def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    """Add ``pretrain``, ``selftrain``, ``pseudo-label``, ``compare`` and ``demo``."""
+    from wlst.selftrain.names import ALL_METHODS, FUSIONS, METHOD_NAMES, SELFTRAIN_METHODS
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = sub.add_parser("pretrain", help="pre-train the detector (ROS / SN) and the autolabeler on the source",
+                       description="Pre-train on the labelled source: the detector with random object scaling "
+                                   "(ros) and/or statistical normalisation (sn), and the autolabeler.",
+                       epilog=_EXAMPLES, formatter_class=fmt)
+    p.add_argument("--what", default="ros,sn,autolabeler", help="comma list of ros, sn, autolabeler (default all)")
+    _common(p)
+    p.set_defaults(func=_cmd_pretrain)
+
+    p = sub.add_parser("selftrain", help="run one method (WLST, ST3D, ...) on the target",
+                       description="Adapt to the weakly-labelled target with one method (its pre-training is run "
+                                   "first if missing), evaluate it and print its row of the table.",
+                       epilog=_EXAMPLES, formatter_class=fmt)
+    p.add_argument("--method", default="wlst", choices=list(METHOD_NAMES), help="method (default wlst)")
+    p.add_argument("--fusion", default=None, choices=list(FUSIONS),
+                   help="WLST's fusion for the ablation (default consistency)")
+    _common(p)
+    p.set_defaults(func=_cmd_selftrain)
+
+    p = sub.add_parser("pseudo-label", help="generate, score and export pseudo-labels",
+                       description="Without --round: pseudo-label the target with the pre-trained models (detector, "
+                                   "autolabeler and fused sets, the paper's pseudo-label analysis). With --round N: "
+                                   "the N-th round of a self-training run. Prints recall / precision @0.7 and "
+                                   "optionally writes KITTI label files.",
+                       epilog=_EXAMPLES, formatter_class=fmt)
+    p.add_argument("--method", default="wlst", choices=list(SELFTRAIN_METHODS),
+                   help="whose pseudo-labels (default wlst)")
+    p.add_argument("--fusion", default=None, choices=list(FUSIONS), help="WLST's fusion (default consistency)")
+    p.add_argument("--round", type=int, default=None, metavar="N", help="a stored self-training round")
+    p.add_argument("--export-kitti", default=None, metavar="DIR", help="write <frame>.txt KITTI labels to DIR")
+    _common(p)
+    p.set_defaults(func=_cmd_pseudo_label)
+
+    p = sub.add_parser("compare", help="run several methods on one task and print the paper-style table",
+                       description="Run methods on one task (shared pre-training) and print AP_BEV / AP_3D "
+                                   "@0.7 (R40, moderate) with the closed gap, and the pseudo-label quality table.",
+                       epilog=_EXAMPLES, formatter_class=fmt)
+    p.add_argument("--methods", default=",".join(ALL_METHODS),
+                   help=f"comma list (default {','.join(ALL_METHODS)}); also: "
+                        f"{', '.join(m for m in METHOD_NAMES if m not in ALL_METHODS)}")
+    _common(p)
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("demo", help="simulate waymo_like -> kitti_like and run the whole comparison",
+                       description="Simulate the waymo_like -> kitti_like task, pre-train (shared), run Source Only, "
+                                   "SN, ST3D, ST3D (w/ SN), WLST and Oracle, print the results table with the closed "
+                                   "gap and the pseudo-label quality table, write DIR/results.json and plots. "
+                                   "Default: about 30 minutes on a 2-core CPU; --quick: a few minutes.",
+                       formatter_class=fmt)
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="the quick profile (a few minutes)")
+    size.add_argument("--tiny", action="store_true", help="the CI smoke profile (about a minute; numbers are noise)")
+    size.add_argument("--profile", default="default", choices=("tiny", "quick", "default"), help="profile by name")
+    p.add_argument("--methods", default=None, help="comma list of methods (default: all six)")
+    _common(p, out_default="runs/demo", data=False)
+    p.set_defaults(func=_cmd_demo)

@@ -1,0 +1,212 @@
+"""``wlst demo``: the paper's comparison on a simulated task, as typed, copyable profiles.
+
+A :class:`DemoProfile` says how many frames to simulate for the task's two domains and how
+to train (an :class:`~wlst.selftrain.methods.ExperimentConfig` whose data roots are filled in
+by :meth:`DemoProfile.config_for`). Profiles:
+
+* :data:`DEFAULT` — ``wlst demo``: about half an hour on a 2-core CPU;
+* :data:`QUICK` — ``wlst demo --quick``: a few minutes, a first look;
+* :data:`TINY` — ``wlst demo --tiny``: a smoke test of every stage (CI); its numbers mean
+  nothing.
+
+Copy and edit one with ``dataclasses.replace`` (e.g. ``replace(QUICK, source_frames=80)``) or
+with ``--set`` on the command line (keys of the experiment config, e.g.
+``--set selftrain.epochs=10``).
+
+:func:`run_demo` simulates the data into ``DIR/data/{source,target}`` (once; resumable),
+runs every method with :class:`~wlst.selftrain.framework.Experiment` (pre-trained models are
+shared between the methods that start from them) and returns ``results.json``'s content.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from wlst.errors import ConfigError
+from wlst.models.autolabeler.config import AutolabelerConfig, AutolabelerTrainConfig, FinetuneConfig
+from wlst.models.detector.config import BackboneConfig, PillarConfig, PointPillarsConfig
+from wlst.selftrain.methods import (
+    ALL_METHODS,
+    DataConfig,
+    DetectorChoice,
+    DetectorSchedule,
+    ExperimentConfig,
+    SelfTrainSchedule,
+)
+
+__all__ = ["DEFAULT", "DemoProfile", "PROFILES", "QUICK", "TINY", "demo_data_config", "run_demo", "simulate_task"]
+
+_PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
+
+
+@dataclass(frozen=True)
+class DemoProfile:
+    """One ``wlst demo`` setting.
+
+    Attributes:
+        name: ``"default"``, ``"quick"``, ``"tiny"`` (or your own).
+        task: a :data:`wlst.sim.config.TASKS` name (source -> target).
+        source_frames: simulated source frames (all used for training).
+        target_frames: simulated target frames, split into training (weakly labelled) and
+            validation (``target_val_fraction``).
+        target_val_fraction: share of target frames used for evaluation only.
+        sim_seed: seed of the simulation (the target uses ``sim_seed + 1``).
+        experiment: the training settings; its ``data`` is a placeholder that
+            :meth:`config_for` replaces.
+    """
+
+    name: str
+    source_frames: int
+    target_frames: int
+    target_val_fraction: float
+    experiment: ExperimentConfig
+    task: str = "waymo_like->kitti_like"
+    sim_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.source_frames < 1 or self.target_frames < 2:
+            raise ConfigError("DemoProfile: source_frames >= 1 and target_frames >= 2 required")
+        if not 0.0 < self.target_val_fraction < 1.0:
+            raise ConfigError("DemoProfile.target_val_fraction must be in (0, 1)")
+
+    def config_for(self, out: str | Path) -> ExperimentConfig:
+        """The experiment config with the data roots under ``out/data``."""
+        return replace(self.experiment, data=demo_data_config(self.task, out), task=self.task)
+
+
+def demo_data_config(task: str, out: str | Path) -> DataConfig:
+    """Where :func:`simulate_task` puts a task's domains under ``out`` and how to read them."""
+    from wlst.sim.config import task_by_name
+
+    t = task_by_name(task)
+    root = Path(out).resolve() / "data"
+
+    def fmt(layout: str) -> str:
+        return "kitti" if layout == "kitti" else "waymo"
+
+    return DataConfig(
+        source_root=str(root / "source"), target_root=str(root / "target"),
+        source_format=fmt(t.source.layout), target_format=fmt(t.target.layout),  # type: ignore[arg-type]
+        target_protocol="kitti" if t.target.layout == "kitti" else "ring",
+    )
+
+
+def _detector(pillar: float, out_channels: int, layers: tuple[int, int], filters: tuple[int, int],
+              up: int) -> DetectorChoice:
+    return DetectorChoice(pointpillars=PointPillarsConfig(
+        pillars=PillarConfig(pillar_size=(pillar, pillar), out_channels=out_channels),
+        backbone=BackboneConfig(layer_nums=layers, num_filters=filters, num_upsample_filters=(up, up))))
+
+
+def _autolabeler(points: int, seg: int, box: int, batch: int) -> AutolabelerConfig:
+    return AutolabelerConfig(num_points=points, num_mask_points=points // 2,
+                             train=AutolabelerTrainConfig(seg_epochs=seg, box_epochs=box, batch_size=batch),
+                             finetune=FinetuneConfig(batch_size=batch))
+
+
+#: ``wlst demo --tiny``: every stage on a handful of frames (CI smoke test; AP is noise).
+TINY = DemoProfile(
+    name="tiny", source_frames=6, target_frames=9, target_val_fraction=1 / 3,
+    experiment=ExperimentConfig(
+        data=_PLACEHOLDER,
+        detector=_detector(0.64, 16, (1, 1), (16, 32), 16),
+        pretrain=DetectorSchedule(epochs=1, batch_size=3),
+        autolabeler=_autolabeler(128, 1, 1, 32),
+        selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=3, cda_epochs=(1,),
+                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
+        methods=ALL_METHODS,
+    ),
+)
+
+#: ``wlst demo --quick``: a first look in a few minutes.
+QUICK = DemoProfile(
+    name="quick", source_frames=40, target_frames=45, target_val_fraction=1 / 3,
+    experiment=ExperimentConfig(
+        data=_PLACEHOLDER,
+        detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
+        pretrain=DetectorSchedule(epochs=4, batch_size=4),
+        autolabeler=_autolabeler(256, 2, 3, 64),
+        selftrain=SelfTrainSchedule(epochs=4, update_every=2, batch_size=4, cda_epochs=(2,),
+                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
+        methods=ALL_METHODS,
+    ),
+)
+
+#: ``wlst demo``: the comparison in about half an hour on a 2-core CPU.
+DEFAULT = DemoProfile(
+    name="default", source_frames=160, target_frames=180, target_val_fraction=1 / 3,
+    experiment=ExperimentConfig(
+        data=_PLACEHOLDER,
+        detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
+        pretrain=DetectorSchedule(epochs=8, batch_size=4),
+        autolabeler=_autolabeler(512, 6, 8, 64),
+        selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=4, cda_epochs=(4,),
+                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=2),
+        methods=ALL_METHODS,
+    ),
+)
+
+PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, TINY)}
+
+
+def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,
+                  log: Callable[[str], None] = print) -> tuple[Path, Path]:
+    """Simulate the profile's source and target domains into ``out/data`` unless already
+    there (a dataset is complete once its ``wlst_sim.json`` exists: the simulator writes it
+    last). Returns the two dataset folders."""
+    from wlst.sim.config import task_by_name
+    from wlst.sim.writer import META_NAME, write_dataset
+
+    t = task_by_name(profile.task)
+    data = demo_data_config(profile.task, out)
+    roots = []
+    for preset, n, val, seed, root in (
+        (t.source, profile.source_frames, 0.0, profile.sim_seed, Path(data.source_root)),
+        (t.target, profile.target_frames, profile.target_val_fraction, profile.sim_seed + 1, Path(data.target_root)),
+    ):
+        if not (root / META_NAME).exists():
+            log(f"[simulate] {n} {preset.name} frames -> {root}")
+            t0 = time.perf_counter()
+            write_dataset(root, preset, n, seed=seed, val_fraction=val, progress=progress)
+            log(f"[simulate] {preset.name}: {time.perf_counter() - t0:.1f} s")
+        roots.append(root)
+    return roots[0], roots[1]
+
+
+def run_demo(profile: DemoProfile, out: str | Path, resume: bool = False, overrides: Sequence[str] = (),
+             methods: Sequence[str] | None = None, progress: bool = True,
+             log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Simulate, pre-train, run every method, write ``out/results.json`` and the plots.
+
+    Args:
+        profile: the demo setting.
+        out: the run directory.
+        resume: continue a run in ``out`` (killed or finished).
+        overrides: ``key=value`` overrides of the experiment config.
+        methods: the methods to run (default: the profile's).
+        progress: tqdm progress bars.
+        log: one-line progress messages.
+
+    Returns:
+        The content of ``results.json``.
+    """
+    from wlst.config import apply_overrides
+    from wlst.selftrain.framework import Experiment
+    from wlst.train import distributed as D
+
+    cfg = apply_overrides(profile.config_for(out), list(overrides))
+    if methods is not None:
+        cfg = replace(cfg, methods=tuple(methods))
+    exp = Experiment(cfg, out, resume=resume, progress=progress, log=log)
+    if exp.main:
+        simulate_task(profile, out, progress=progress, log=log)
+        exp.run.mark_done("simulate", source_frames=profile.source_frames, target_frames=profile.target_frames)
+    else:
+        while not exp.run.is_done("simulate"):
+            time.sleep(0.5)
+    D.barrier(exp.dist)
+    return exp.run_all()

@@ -1,0 +1,351 @@
+"""The methods of the paper's tables as typed configs, and the experiment config that runs them.
+
+Methods (:data:`METHODS`; each is a :class:`MethodConfig`, copy and edit with
+``dataclasses.replace``, or pick another by name with ``--method``):
+
+======================  ===============  ==================================================
+name                    starts from      self-training
+======================  ===============  ==================================================
+source_only             ROS pre-training none: the pre-trained detector on the target
+sn                      SN pre-training  none (statistical normalisation with the target's
+                                         mean car size — a weak label: the mean, not boxes)
+st3d                    ROS pre-training ST3D: triplet partition, memory ensemble + voting,
+                                         curriculum data augmentation (CDA)
+st3d_sn                 SN pre-training  ST3D
+wlst                    ROS pre-training WLST: detector + autolabeler pseudo-labels fused by
+                                         the consistency fusion; both models re-trained, CDA
+oracle                  —                the detector trained on target ground truth
+wlst_nms, wlst_bayesian,  ROS            WLST with another fusion (the paper's Tab. VI
+wlst_clocs,                              ablation): NMS, Bayesian (ProbEn), CLOCs3D (trained
+wlst_detector_only,                      on the source), detector-only, autolabeler-only
+wlst_autolabeler_only
+wlst_released           ROS pre-training WLST as in the authors' released code: fusion preset
+                                         :meth:`ConsistencyFusionConfig.released`, pseudo-
+                                         labels every 10 epochs, the autolabeler re-trained
+                                         on its own boxes with confidence >= 0.6
+======================  ===============  ==================================================
+
+The detector is swappable too (:class:`DetectorChoice`: PointPillars with an IoU branch, or
+the centre-based CenterPillars), for the paper's detector-agnostic table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+from wlst.errors import ConfigError
+from wlst.fusion.consistency import ConsistencyFusionConfig
+from wlst.models.autolabeler.config import AutolabelerConfig
+from wlst.models.detector.config import CenterPillarsConfig, PointPillarsConfig
+from wlst.models.detector.train import DetectorTrainConfig
+from wlst.selftrain.names import ALL_METHODS, FUSIONS
+from wlst.selftrain.st3d import ST3DConfig
+
+if TYPE_CHECKING:  # pragma: no cover
+    from torch import nn
+
+__all__ = [
+    "ALL_METHODS",
+    "DataConfig",
+    "DetectorChoice",
+    "DetectorSchedule",
+    "ExperimentConfig",
+    "FusionName",
+    "METHODS",
+    "MethodConfig",
+    "MethodName",
+    "SelfTrainSchedule",
+    "method_for",
+]
+
+MethodName = Literal["source_only", "sn", "st3d", "st3d_sn", "wlst", "oracle"]
+FusionName = Literal["consistency", "nms", "bayesian", "clocs", "detector_only", "autolabeler_only"]
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """One method of the comparison.
+
+    Attributes:
+        name: the method's key in results (``results.json`` ``methods[name]``) and in the run
+            directory's state.
+        init: the pre-trained detector it starts from: ``"ros"`` (random object scaling),
+            ``"sn"`` (statistical normalisation) or ``"none"`` (oracle: trained from scratch
+            on the target's ground truth).
+        selftrain: ``"none"``, ``"st3d"``, ``"wlst"`` or ``"oracle"``.
+        fusion: WLST's pseudo-label fusion.
+        fusion_preset: consistency-fusion thresholds: the experiment's ``consistency``
+            config (``"paper"``) or :meth:`ConsistencyFusionConfig.released`.
+        autolabeler_labels: what the autolabeler is re-trained on in WLST: the ``"fused"``
+            labels (paper) or its ``"own"`` boxes with confidence >= ``own_min_score``
+            (released code).
+        own_min_score: confidence threshold of ``autolabeler_labels="own"``.
+        update_every: pseudo-label update interval in epochs; None: the schedule's.
+    """
+
+    name: str
+    init: Literal["ros", "sn", "none"]
+    selftrain: Literal["none", "st3d", "wlst", "oracle"]
+    fusion: FusionName = "consistency"
+    fusion_preset: Literal["paper", "released"] = "paper"
+    autolabeler_labels: Literal["fused", "own"] = "fused"
+    own_min_score: float = 0.6
+    update_every: int | None = None
+
+
+def _methods() -> dict[str, MethodConfig]:
+    out = {
+        "source_only": MethodConfig("source_only", "ros", "none"),
+        "sn": MethodConfig("sn", "sn", "none"),
+        "st3d": MethodConfig("st3d", "ros", "st3d"),
+        "st3d_sn": MethodConfig("st3d_sn", "sn", "st3d"),
+        "wlst": MethodConfig("wlst", "ros", "wlst"),
+        "oracle": MethodConfig("oracle", "none", "oracle"),
+    }
+    for fu in FUSIONS[1:]:
+        out[f"wlst_{fu}"] = MethodConfig(f"wlst_{fu}", "ros", "wlst", fusion=fu)  # type: ignore[arg-type]
+    out["wlst_released"] = MethodConfig("wlst_released", "ros", "wlst", fusion_preset="released",
+                                        autolabeler_labels="own", update_every=10)
+    return out
+
+
+#: Every built-in method by name.
+METHODS: dict[str, MethodConfig] = _methods()
+
+
+def method_for(method: str, fusion: str | None = None) -> str:
+    """The method name for ``--method M [--fusion F]``: ``wlst`` with a fusion other than the
+    consistency fusion is ``wlst_<fusion>``; other methods take no fusion."""
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    if fusion is None or fusion == "consistency":
+        return method
+    if fusion not in FUSIONS:
+        raise ConfigError(f"unknown fusion {fusion!r}; known: {', '.join(FUSIONS)}")
+    if method != "wlst":
+        raise ConfigError(f"--fusion applies to --method wlst only, not {method!r}")
+    return f"wlst_{fusion}"
+
+
+@dataclass(frozen=True)
+class SelfTrainSchedule:
+    """Re-training on the target.
+
+    Attributes:
+        epochs: total self-training epochs (paper: 50).
+        update_every: pseudo-labels are regenerated every this many epochs (paper: 5;
+            released code: 10; ST3D: 4 for PV-RCNN, 2 for SECOND-IoU).
+        lr: peak learning rate of the one-cycle envelope over all epochs (paper: Adam 1e-3).
+            Each round trains with its own short one-cycle whose peak follows a cosine
+            envelope from ``lr`` (first round) to ``lr / 10`` (last round).
+        batch_size: frames per step.
+        cda_epochs: curriculum milestones (epochs) where augmentation ranges widen.
+        cda_factor: widening factor per milestone (x1.2 compounding).
+        object_scaling / object_rotation / world_rotation / world_scaling: the base target
+            augmentation ranges (REFERENCE: [0.95, 1.05], +-0.385 rad with p = 0.8,
+            +-pi/4, [0.97, 1.03]) that CDA widens.
+        autolabeler_seg_epochs / autolabeler_box_epochs: the autolabeler's re-training per
+            round (segmentation refresh, then box nets).
+    """
+
+    epochs: int = 50
+    update_every: int = 5
+    lr: float = 1e-3
+    batch_size: int = 4
+    cda_epochs: tuple[int, ...] = (10, 20, 30, 40)
+    cda_factor: float = 1.2
+    object_scaling: tuple[float, float] = (0.95, 1.05)
+    object_rotation: float = 0.385
+    object_rotation_p: float = 0.8
+    world_rotation: float = 0.7853981633974483
+    world_scaling: tuple[float, float] = (0.97, 1.03)
+    autolabeler_seg_epochs: int = 1
+    autolabeler_box_epochs: int = 2
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.update_every < 1:
+            raise ConfigError("SelfTrainSchedule: epochs and update_every must be >= 1")
+        if self.lr <= 0 or self.batch_size < 1 or self.cda_factor <= 0:
+            raise ConfigError("SelfTrainSchedule: lr > 0, batch_size >= 1, cda_factor > 0 required")
+
+    def rounds_for(self, update_every: int | None = None) -> int:
+        """Number of pseudo-label rounds with interval ``update_every`` (default: the
+        schedule's); the last round may be shorter."""
+        k = update_every or self.update_every
+        return -(-self.epochs // k)
+
+    @property
+    def rounds(self) -> int:
+        """Number of pseudo-label rounds."""
+        return self.rounds_for()
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where the source and target domains are and how to read and score them.
+
+    Attributes:
+        source_root / target_root: dataset folders (KITTI layout, or the multi-camera
+            Waymo-converter layout).
+        source_format / target_format: ``"kitti"`` (:class:`wlst.data.KittiDataset`) or
+            ``"waymo"`` (:class:`wlst.data.WaymoKittiDataset`).
+        target_protocol: ``"kitti"`` (front-camera FoV, KITTI rules, moderate) or ``"ring"``.
+        source_split / train_split / val_split: ``ImageSets`` names of the source training
+            frames and of the target's training (weakly-labelled) and evaluation frames.
+        max_source_frames / max_target_frames / max_val_frames: cap the frames used (0: all).
+    """
+
+    source_root: str
+    target_root: str
+    source_format: Literal["kitti", "waymo"] = "waymo"
+    target_format: Literal["kitti", "waymo"] = "kitti"
+    target_protocol: Literal["kitti", "ring"] = "kitti"
+    source_split: str = "train"
+    train_split: str = "train"
+    val_split: str = "val"
+    max_source_frames: int = 0
+    max_target_frames: int = 0
+    max_val_frames: int = 0
+
+
+@dataclass(frozen=True)
+class DetectorSchedule:
+    """Detector training settings of source pre-training and the oracle (and, for the fields
+    :class:`SelfTrainSchedule` does not set, of target re-training).
+
+    Attributes:
+        epochs: passes over the data.
+        batch_size: frames per step and process.
+        lr: peak learning rate of the AdamW one-cycle schedule.
+        weight_decay / grad_clip: AdamW decoupled weight decay, max gradient norm.
+        flip / world_rotation / world_scaling: world augmentations (flip across the x axis with
+            p = 0.5, rotation in +-``world_rotation`` rad, scaling in ``world_scaling``).
+        bf16: bfloat16 autocast (fast on CPUs with AMX / AVX512-BF16 and on GPUs).
+        num_threads: ``torch.set_num_threads`` while training (None: leave as is).
+    """
+
+    epochs: int = 20
+    batch_size: int = 4
+    lr: float = 3e-3
+    weight_decay: float = 0.01
+    grad_clip: float = 10.0
+    flip: bool = True
+    world_rotation: float = math.pi / 4
+    world_scaling: tuple[float, float] = (0.95, 1.05)
+    bf16: bool = False
+    num_threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs < 0 or self.batch_size < 1 or self.lr <= 0 or self.grad_clip <= 0:
+            raise ConfigError("DetectorSchedule: epochs >= 0, batch_size >= 1, lr > 0, grad_clip > 0 required")
+
+    def world_augmentations(self) -> tuple[Any, ...]:
+        """The world augmentation steps (:mod:`wlst.data.augment`)."""
+        from wlst.data.augment import RandomFlip, WorldRotation, WorldScaling
+
+        steps: list[Any] = [RandomFlip()] if self.flip else []
+        return (*steps, WorldRotation(self.world_rotation), WorldScaling(*self.world_scaling))
+
+    def train_config(self, augment: Any, *, seed: int, progress: bool, epochs: int | None = None,
+                     lr: float | None = None, batch_size: int | None = None) -> DetectorTrainConfig:
+        """The :class:`DetectorTrainConfig` of one training call with pipeline ``augment``."""
+        return DetectorTrainConfig(
+            epochs=self.epochs if epochs is None else epochs, batch_size=batch_size or self.batch_size,
+            lr=lr or self.lr, weight_decay=self.weight_decay, grad_clip=self.grad_clip, seed=seed,
+            num_threads=self.num_threads, augment=augment, bf16=self.bf16, progress=progress)
+
+
+@dataclass(frozen=True)
+class DetectorChoice:
+    """Which detector every method uses (same for all methods of a run).
+
+    Attributes:
+        arch: ``"pointpillars"`` (anchor head with an IoU branch, the default) or
+            ``"centerpillars"`` (centre heat-map head with an IoU branch).
+        pointpillars / centerpillars: the model configs (only the chosen one is used).
+    """
+
+    arch: Literal["pointpillars", "centerpillars"] = "pointpillars"
+    pointpillars: PointPillarsConfig = field(default_factory=PointPillarsConfig.small)
+    centerpillars: CenterPillarsConfig = field(default_factory=CenterPillarsConfig.small)
+
+    def build(self) -> "nn.Module":
+        """A freshly initialised detector (seed torch before calling for reproducibility)."""
+        if self.arch == "pointpillars":
+            from wlst.models.detector.pointpillars import PointPillars
+
+            return PointPillars(self.pointpillars)
+        if self.arch == "centerpillars":
+            from wlst.models.detector.centerpoint import CenterPillars
+
+            return CenterPillars(self.centerpillars)
+        raise ConfigError(f"DetectorChoice.arch: unknown {self.arch!r}")
+
+    @property
+    def point_range(self) -> tuple[float, ...]:
+        """(x_min, y_min, z_min, x_max, y_max, z_max) of the chosen detector."""
+        m = self.pointpillars if self.arch == "pointpillars" else self.centerpillars
+        return tuple(m.pillars.point_range)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything one comparison run needs (serialised as the run's ``config.json``).
+
+    Attributes:
+        data: the two domains.
+        detector: the detector (architecture and model config).
+        pretrain: detector training schedule of source pre-training and the oracle.
+        ros_range: random object scaling on the source (REFERENCE: Waymo->KITTI (0.7, 0.95)).
+        sn_delta: SN size delta (dl, dw, dh) metres; None: target mean car size - source mean
+            car size, the target mean from its label statistics (the one weak statistic SN
+            uses; computed once and logged).
+        autolabeler: the autolabeler's model and schedules.
+        selftrain: re-training schedule.
+        st3d: ST3D thresholds and memory settings.
+        consistency: consistency fusion thresholds and variants.
+        task: the task's name in tables (default ``"<source folder>-><target folder>"``).
+        quality_iou: 3D IoU of the pseudo-label recall / precision analysis (paper: 0.7).
+        export_kitti: also write every pseudo-label round as KITTI label files
+            (``pseudo_labels/<method>/kitti/round_XXX/<frame>.txt``).
+        bev_figures: write a BEV figure of the pseudo-labels of one frame per round.
+        methods: the methods to run, in order (not part of a run's identity: another method
+            may be run later in the same run directory).
+        seed: global seed.
+    """
+
+    data: DataConfig
+    detector: DetectorChoice = field(default_factory=DetectorChoice)
+    pretrain: DetectorSchedule = field(default_factory=DetectorSchedule)
+    ros_range: tuple[float, float] = (0.7, 0.95)
+    sn_delta: tuple[float, float, float] | None = None
+    autolabeler: AutolabelerConfig = field(default_factory=AutolabelerConfig)
+    selftrain: SelfTrainSchedule = field(default_factory=SelfTrainSchedule)
+    st3d: ST3DConfig = field(default_factory=ST3DConfig)
+    consistency: ConsistencyFusionConfig = field(default_factory=ConsistencyFusionConfig)
+    task: str = ""
+    quality_iou: float = 0.7
+    export_kitti: bool = False
+    bev_figures: bool = True
+    methods: tuple[str, ...] = ALL_METHODS
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise ConfigError(f"ExperimentConfig.methods: unknown {unknown}; known: {list(METHODS)}")
+        if not 0.0 < self.quality_iou <= 1.0:
+            raise ConfigError(f"ExperimentConfig.quality_iou must be in (0, 1], got {self.quality_iou}")
+
+    def method(self, name: str) -> MethodConfig:
+        """The config of method ``name``."""
+        try:
+            return METHODS[name]
+        except KeyError:
+            raise ConfigError(f"unknown method {name!r}; known: {', '.join(METHODS)}") from None
+
+    def consistency_for(self, m: MethodConfig) -> ConsistencyFusionConfig:
+        """The consistency-fusion thresholds method ``m`` uses."""
+        return ConsistencyFusionConfig.released() if m.fusion_preset == "released" else self.consistency

@@ -1,0 +1,14 @@
+"""Method and fusion names (import-light: the CLI's ``--help`` needs them without torch)."""
+
+from __future__ import annotations
+
+__all__ = ["ALL_METHODS", "FUSIONS", "METHOD_NAMES", "SELFTRAIN_METHODS"]
+
+#: The six methods of the paper's main table, in its order.
+ALL_METHODS: tuple[str, ...] = ("source_only", "sn", "st3d", "st3d_sn", "wlst", "oracle")
+#: WLST's fusion strategies (the first is the paper's).
+FUSIONS: tuple[str, ...] = ("consistency", "nms", "bayesian", "clocs", "detector_only", "autolabeler_only")
+#: Every built-in method (:data:`wlst.selftrain.methods.METHODS` has their configs).
+METHOD_NAMES: tuple[str, ...] = ALL_METHODS + tuple(f"wlst_{f}" for f in FUSIONS[1:]) + ("wlst_released",)
+#: The methods that produce pseudo-labels.
+SELFTRAIN_METHODS: tuple[str, ...] = tuple(m for m in METHOD_NAMES if m.startswith(("st3d", "wlst")))

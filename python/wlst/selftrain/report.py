@@ -1,0 +1,72 @@
+"""Plain-text tables of a comparison, in the paper's layout.
+
+Both functions take the content of ``results.json`` (see
+:meth:`wlst.selftrain.framework.Experiment.results_json`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["format_pseudo_label_table", "format_results_table"]
+
+_NAMES = {
+    "source_only": "Source Only",
+    "sn": "SN",
+    "st3d": "ST3D",
+    "st3d_sn": "ST3D (w/ SN)",
+    "wlst": "WLST",
+    "oracle": "Oracle",
+}
+_ORDER = ("source_only", "st3d", "sn", "st3d_sn", "wlst")
+
+
+def _name(method: str) -> str:
+    from wlst.selftrain.framework import display_name
+
+    return _NAMES.get(method, display_name(method))
+
+
+def _ap(v: Any) -> str:
+    return "   -  " if v is None else f"{float(v):6.2f}"
+
+
+def _gap(v: Any) -> str:
+    return "     -  " if v is None else f"{float(v):+7.2f}%"
+
+
+def format_results_table(results: Mapping[str, Any], protocol: str = "R40 @0.7, moderate") -> str:
+    """The main table: AP_BEV and AP_3D with the closed gap per method, Source Only first
+    and Oracle last (other methods in the paper's order, then as run)."""
+    methods: Mapping[str, Mapping[str, Any]] = results.get("methods", {})
+    order = [m for m in _ORDER if m in methods] + [m for m in methods if m not in _ORDER and m != "oracle"]
+    if "oracle" in methods:
+        order.append("oracle")
+    width = max([len(_name(m)) for m in order] + [12])
+    head = f"{'Method':<{width}}  {'AP_BEV':>6}  {'Closed Gap':>10}  {'AP_3D':>6}  {'Closed Gap':>10}"
+    lines = [f"{results.get('task', '')}  (AP {protocol})", head, "-" * len(head)]
+    for m in order:
+        r = methods[m]
+        plain = m in ("source_only", "oracle")
+        lines.append(f"{_name(m):<{width}}  {_ap(r.get('ap_bev'))}  {'     -  ' if plain else _gap(r.get('closed_gap_bev')):>10}"
+                     f"  {_ap(r.get('ap_3d'))}  {'     -  ' if plain else _gap(r.get('closed_gap_3d')):>10}")
+    return "\n".join(lines)
+
+
+def format_pseudo_label_table(results: Mapping[str, Any], iou: float = 0.7) -> str:
+    """The pseudo-label analysis: recall and precision (percent, 3D IoU ``iou``) of the
+    detector's, the autolabeler's and the fused pseudo-labels (empty string when none)."""
+    pl: Mapping[str, Mapping[str, Any]] = results.get("pseudo_labels", {})
+    if not pl:
+        return ""
+    rows = [("detector", "L_det (detector)"), ("autolabeler", "L_aut (autolabeler)"), ("fused", "L (fused)")]
+    head = f"{'Pseudo labels':<20}  {f'Recall {iou:g}':>10}  {f'Precision {iou:g}':>13}"
+    lines = [head, "-" * len(head)]
+    for key, label in rows + [(k, k) for k in pl if k not in ("detector", "autolabeler", "fused")]:
+        if key not in pl:
+            continue
+        r = pl[key]
+        rec, prec = r.get("recall"), r.get("precision")
+        lines.append(f"{label:<20}  {'-' if rec is None else f'{rec:.2f}':>10}  {'-' if prec is None else f'{prec:.2f}':>13}")
+    return "\n".join(lines)

@@ -1,0 +1,238 @@
+"""The framework's pieces on the tiny simulated task (no training): fusion swaps, pseudo-label
+quality, KITTI export, evaluation of the simulated KITTI-like target, results and tables, CLI
+errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selftrain_tiny import tiny_config, write_config
+from wlst.boxes import wrap_angle
+from wlst.cli import main
+from wlst import iou_bev
+from wlst.data import KittiDataset
+from wlst.data.frame import Frame
+from wlst.eval import fov_mask
+from wlst.errors import ConfigError
+from wlst.models.autolabeler.model import AutolabelResult
+from wlst.models.detector.api import Detections
+from wlst.selftrain.framework import Experiment, MethodResult
+from wlst.selftrain.methods import METHODS, ExperimentConfig, method_for
+from wlst.selftrain.names import METHOD_NAMES
+from wlst.selftrain.report import format_pseudo_label_table, format_results_table
+from wlst.selftrain.store import FramePseudoLabels, PseudoLabelSet, export_kitti
+
+
+@pytest.fixture()
+def exp(tiny_root: Path, tmp_path: Path) -> Experiment:
+    return Experiment(tiny_config(tiny_root, ()), tmp_path / "run", progress=False, log=lambda s: None)
+
+
+def _phantom(f: Frame) -> np.ndarray:
+    """A car-sized box in the camera's view that overlaps no object of the frame."""
+    for x in np.arange(12.0, 50.0, 1.5):
+        for y in (-14.0, 14.0, -11.0, 11.0, 0.0):
+            b = np.array([[x, y, 0.8, 4.0, 1.7, 1.6, 0.3]])
+            if fov_mask(b, f.cameras[0])[0] and (len(f.boxes3d) == 0 or iou_bev(b, f.boxes3d).max() == 0):
+                return b
+    raise AssertionError(f"no free spot in frame {f.frame_id}")
+
+
+def _inputs(exp: Experiment) -> tuple[list[Detections], list[AutolabelResult]]:
+    """Detector output = every ground-truth car plus one phantom car in view where no object
+    (and so no 2D box) is; autolabeler output = the ground-truth car of each 2D box."""
+    dets, auts = [], []
+    for f in exp.target_train_gt():
+        cars = np.flatnonzero(f.car_mask())
+        boxes = np.concatenate([f.boxes3d[cars], _phantom(f)])
+        s = np.full(len(boxes), 0.9, np.float32)
+        dets.append(Detections(boxes, s, s, s))
+        k = np.flatnonzero(np.isin(f.box2d_to_box3d, cars))
+        b = f.boxes3d[f.box2d_to_box3d[k]]
+        auts.append(AutolabelResult(b, np.full(len(b), 0.8, np.float32), k.astype(np.int64), 0, np.zeros(0, np.int64)))
+    return dets, auts
+
+
+def test_fusion_swaps_behave(exp: Experiment) -> None:
+    dets, auts = _inputs(exp)
+    target = exp.target_train()
+    gt = exp._quality_gt()
+    n_gt = sum(len(g) for g in gt)
+    assert n_gt > 20
+    fused = {}
+    for name in ("wlst", "wlst_nms", "wlst_bayesian", "wlst_detector_only", "wlst_autolabeler_only", "wlst_released"):
+        labels, sets = exp._fuse(METHODS[name], target, dets, auts)
+        assert set(sets) == {"detector", "autolabeler", "fused"}
+        assert len(labels) == len(target)
+        fused[name] = labels
+    n_phantoms = len(target)
+    n = {k: sum(len(lab) for lab in v) for k, v in fused.items()}
+    n_cars = sum(len(d) for d in dets) - n_phantoms
+    # detector-only keeps the phantoms; the consistency fusion drops them (no 2D box: prob 0)
+    assert n["wlst_detector_only"] == n_cars + n_phantoms
+    assert n["wlst_autolabeler_only"] == sum(len(a) for a in auts)
+    for lab, d in zip(fused["wlst"], dets):
+        assert not np.any(np.all(np.isclose(lab.boxes, d.boxes[-1]), axis=1))
+    assert n["wlst"] <= n_cars
+    # the released preset differs from the paper's (pre-filter, both-probs rule, hull bbox)
+    assert exp.cfg.consistency_for(METHODS["wlst_released"]) != exp.cfg.consistency
+
+
+def test_quality_and_bev_figure(exp: Experiment) -> None:
+    dets, auts = _inputs(exp)
+    target = exp.target_train()
+    labels, sets = exp._fuse(METHODS["wlst"], target, dets, auts)
+    exp._log_quality("wlst", 0, target, sets)
+    recs = {r["source"]: r for r in exp.run.metrics() if r["kind"] == "pseudo_labels"}
+    # the detector finds every car (those outside the camera view are left out of the
+    # KITTI-protocol analysis) plus a phantom per frame; the fusion removes the phantoms
+    n_fov = sum(len(g) for g in exp._quality_gt())
+    assert recs["detector"]["recall"] == pytest.approx(100.0)
+    assert recs["detector"]["precision"] == pytest.approx(100.0 * n_fov / (n_fov + len(target)))
+    assert recs["autolabeler"]["precision"] == pytest.approx(100.0)
+    assert recs["fused"]["precision"] == pytest.approx(100.0)
+    assert 50.0 < recs["fused"]["recall"] <= 100.0
+    assert exp.pseudo_label_summary("wlst")["fused"]["recall"] == recs["fused"]["recall"]
+    plset = PseudoLabelSet(tuple(f.frame_id for f in target), tuple(labels), 0)
+    exp._bev_figure("wlst", 0, target, dets, auts, plset)
+    png = exp.run.plots / "bev_wlst_round000.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_export_kitti_reads_back(exp: Experiment, tiny_root: Path, tmp_path: Path) -> None:
+    frames = exp.target_train_gt()
+    rng = np.random.default_rng(0)
+    labels = []
+    for f in frames:
+        b = f.boxes3d[f.car_mask()].copy()
+        b[:, 6] = wrap_angle(b[:, 6] + rng.uniform(-0.2, 0.2, len(b)))
+        labels.append(FramePseudoLabels.from_boxes(b, rng.uniform(0.5, 1.0, len(b)), ignore=np.arange(len(b)) == 0))
+    plset = PseudoLabelSet(tuple(f.frame_id for f in frames), tuple(labels), 3)
+    # a KITTI dataset whose label_2 is the export: the reader must return the exported boxes
+    src = Path(exp.cfg.data.target_root)
+    root = tmp_path / "exported"
+    (root / "training").mkdir(parents=True)
+    for d in ("velodyne", "calib", "image_2"):
+        (root / "training" / d).symlink_to(src / "training" / d)
+    shutil.copytree(src / "ImageSets", root / "ImageSets")
+    shutil.copy(src / "wlst_sim.json", root / "wlst_sim.json")
+    export_kitti(plset, exp.target_train(), root / "training" / "label_2")
+    back = KittiDataset(root, split="train")
+    assert back.frame_ids == plset.frame_ids
+    for (fid, lab), f in zip(plset, back):
+        want = lab.boxes[~lab.ignore]
+        assert len(f.boxes3d) == len(want), fid
+        order = np.lexsort((f.boxes3d[:, 1], f.boxes3d[:, 0]))
+        worder = np.lexsort((want[:, 1], want[:, 0]))
+        got, want = f.boxes3d[order], want[worder]
+        np.testing.assert_allclose(got[:, :6], want[:, :6], atol=2e-3)
+        np.testing.assert_allclose(wrap_angle(got[:, 6] - want[:, 6]), 0.0, atol=1e-4)
+        assert set(f.names) <= {"Car"}
+    lines = (root / "training" / "label_2" / f"{plset.frame_ids[0]}.txt").read_text().splitlines()
+    assert all(len(line.split()) == 16 for line in lines)
+
+
+def test_gt_as_predictions_scores_100(exp: Experiment) -> None:
+    """The ground truth as predictions scores 100 through the whole chain (unified frame ->
+    FoV filter -> camera-frame KITTI annotations vs the label_2 files); 1 m off along the
+    heading it fails IoU 0.7 and passes 0.5. (All 9 target frames: the KITTI devkit caps
+    AP_R40 at n/40 below 40 moderate ground truths.)"""
+    from wlst.eval import read_kitti_label_dir
+    from wlst.selftrain.evaluate import evaluate_on_target
+
+    frames = list(exp.target_train_gt()) + list(exp.target_val())
+    labels = read_kitti_label_dir(Path(exp.cfg.data.target_root) / "training" / "label_2", [f.frame_id for f in frames])
+    gt = [labels[f.frame_id] for f in frames]
+    boxes = [f.boxes3d[f.car_mask()] for f in frames]
+    scores = [np.linspace(0.9, 0.5, len(b)) for b in boxes]
+    s = evaluate_on_target(frames, boxes, scores, "kitti", gt)
+    assert s.ap_3d == pytest.approx(100.0) and s.ap_bev == pytest.approx(100.0)
+    step = [np.stack([np.cos(b[:, 6]), np.sin(b[:, 6])] + [np.zeros(len(b))] * 5, 1) for b in boxes]
+    off = evaluate_on_target(frames, [b + d for b, d in zip(boxes, step)], scores, "kitti", gt)
+    assert off.ap_3d == 0.0 and off.ap_3d_05 > 95.0  # a few shifted boxes collide or leave the view
+    empty = evaluate_on_target(frames, [np.zeros((0, 7))] * len(frames), [np.zeros(0)] * len(frames), "kitti", gt)
+    assert empty.ap_3d == 0.0
+
+
+def test_results_json_closed_gap_and_tables(exp: Experiment) -> None:
+    res = {"source_only": MethodResult(40.0, 20.0, 60.0, 50.0, 1.0), "sn": MethodResult(30.0, 25.0, 0, 0, 1.0),
+           "wlst": MethodResult(70.0, 50.0, 0, 0, 1.0), "oracle": MethodResult(80.0, 60.0, 0, 0, 1.0)}
+    out = exp.results_json(res, task="waymo_like->kitti_like")
+    assert out["task"] == "waymo_like->kitti_like"
+    assert set(out["methods"]["wlst"]) == {"ap_bev", "ap_3d", "closed_gap_bev", "closed_gap_3d"}
+    assert out["methods"]["wlst"]["closed_gap_bev"] == pytest.approx(75.0)
+    assert out["methods"]["wlst"]["closed_gap_3d"] == pytest.approx(75.0)
+    assert out["methods"]["sn"]["closed_gap_bev"] == pytest.approx(-25.0)
+    assert out["methods"]["oracle"]["closed_gap_3d"] == pytest.approx(100.0)
+    json.dumps(out, allow_nan=False)
+    no_oracle = exp.results_json({"wlst": res["wlst"]})
+    assert no_oracle["methods"]["wlst"]["closed_gap_3d"] is None
+    same = exp.results_json({"source_only": res["source_only"], "oracle": res["source_only"]})
+    assert same["methods"]["oracle"]["closed_gap_bev"] is None  # undefined, not a crash
+    table = format_results_table(out)
+    lines = table.splitlines()
+    assert lines[0].startswith("waymo_like->kitti_like")
+    assert [ln.split("  ")[0].strip() for ln in lines[3:]] == ["Source Only", "SN", "WLST", "Oracle"]
+    assert "+75.00%" in table and "-25.00%" in table
+    pl = format_pseudo_label_table({"pseudo_labels": {"detector": {"recall": 50.4, "precision": 69.1},
+                                                      "fused": {"recall": 48.0, "precision": None}}})
+    assert "69.10" in pl and "L (fused)" in pl and pl.splitlines()[-1].split()[-1] == "-"
+
+
+def test_methods_and_config_round_trip(tiny_root: Path, tmp_path: Path) -> None:
+    from wlst.config import apply_overrides, from_dict, to_dict
+
+    assert tuple(METHODS) == METHOD_NAMES
+    assert method_for("wlst", "nms") == "wlst_nms" and method_for("wlst", "consistency") == "wlst"
+    with pytest.raises(ConfigError, match="--fusion"):
+        method_for("st3d", "nms")
+    with pytest.raises(ConfigError, match="unknown method"):
+        method_for("pvrcnn")
+    cfg = tiny_config(tiny_root, ("wlst",))
+    again = from_dict(ExperimentConfig, json.loads(json.dumps(to_dict(cfg))))
+    assert again == cfg
+    c2 = apply_overrides(cfg, ["detector.arch=centerpillars", "selftrain.epochs=3", "consistency.match_rule=both"])
+    assert c2.detector.arch == "centerpillars" and c2.selftrain.rounds == 3
+    assert type(c2.detector.build()).__name__ == "CenterPillars"
+    with pytest.raises(ConfigError, match="unknown config key"):
+        apply_overrides(cfg, ["selftrain.epoch=3"])
+    # another method list is the same run; another schedule is not
+    Experiment(cfg, tmp_path / "r", progress=False)
+    Experiment(replace(cfg, methods=("st3d",)), tmp_path / "r", resume=True, progress=False)
+    with pytest.raises(ConfigError, match="selftrain.epochs"):
+        Experiment(c2, tmp_path / "r", resume=True, progress=False)
+    with pytest.raises(ConfigError, match="--resume"):
+        Experiment(cfg, tmp_path / "r", progress=False)
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    return code, err
+
+
+def test_cli_errors_are_one_line(tiny_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "run")
+    code, err = _run(["selftrain", "--out", out], capsys)
+    assert code == 2 and err.count("\n") == 0 and err.startswith("wlst: error:") and "--source" in err
+    code, err = _run(["selftrain", "--out", out, "--resume"], capsys)
+    assert code == 2 and "config.json missing" in err
+    cfg = write_config(tmp_path / "cfg.json", tiny_config(tiny_root, ()))
+    code, err = _run(["selftrain", "--out", out, "--config", str(cfg), "--set", "selftrain.nope=1"], capsys)
+    assert code == 2 and "selftrain.nope" in err and err.count("\n") == 0
+    code, err = _run(["selftrain", "--out", out, "--config", str(cfg), "--method", "st3d", "--fusion", "nms"], capsys)
+    assert code == 2 and "--fusion" in err
+    code, err = _run(["pseudo-label", "--out", out, "--config", str(cfg), "--round", "4"], capsys)
+    assert code == 2 and "no round 4" in err
+    code, err = _run(["pretrain", "--out", out, "--resume", "--what", "ros,pvrcnn"], capsys)
+    assert code == 2 and "--what" in err
+    with pytest.raises(SystemExit) as e:
+        main(["selftrain", "--method", "bogus", "--out", out])
+    assert e.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err
