@@ -60,6 +60,7 @@ from wlst.data.frame import Frame
 from wlst.errors import ConfigError
 from wlst.selftrain.evaluate import TargetScore, evaluate_on_target
 from wlst.selftrain.methods import ExperimentConfig, MethodConfig
+from wlst.selftrain.names import display_name
 from wlst.selftrain.run_dir import RunDir
 from wlst.selftrain.st3d import memory_ensemble, triplet_partition
 from wlst.selftrain.store import FramePseudoLabels, PseudoLabelSet, PseudoLabelStore, export_kitti
@@ -68,27 +69,6 @@ from wlst.train import distributed as D
 __all__ = ["Experiment", "MethodResult", "Subset", "display_name"]
 
 T = TypeVar("T")
-
-_DISPLAY = {
-    "source_only": "Source Only",
-    "sn": "SN",
-    "st3d": "ST3D",
-    "st3d_sn": "ST3D (w/ SN)",
-    "wlst": "WLST",
-    "oracle": "Oracle",
-    "wlst_nms": "WLST (NMS fusion)",
-    "wlst_bayesian": "WLST (Bayesian fusion)",
-    "wlst_clocs": "WLST (CLOCs3D fusion)",
-    "wlst_detector_only": "WLST (detector only)",
-    "wlst_autolabeler_only": "WLST (autolabeler only)",
-    "wlst_released": "WLST (released code)",
-}
-
-
-def display_name(method: str) -> str:
-    """The paper-table name of a method (``"st3d_sn"`` -> ``"ST3D (w/ SN)"``)."""
-    return _DISPLAY.get(method, method)
-
 
 class Subset(Sequence[Frame]):
     """The first ``n`` frames of a frame sequence (lazy; ``n <= 0``: all)."""

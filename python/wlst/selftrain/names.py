@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["ALL_METHODS", "FUSIONS", "METHOD_NAMES", "SELFTRAIN_METHODS"]
+__all__ = ["ALL_METHODS", "FUSIONS", "METHOD_NAMES", "SELFTRAIN_METHODS", "display_name"]
 
 #: The six methods of the paper's main table, in its order.
 ALL_METHODS: tuple[str, ...] = ("source_only", "sn", "st3d", "st3d_sn", "wlst", "oracle")
@@ -12,3 +12,23 @@ FUSIONS: tuple[str, ...] = ("consistency", "nms", "bayesian", "clocs", "detector
 METHOD_NAMES: tuple[str, ...] = ALL_METHODS + tuple(f"wlst_{f}" for f in FUSIONS[1:]) + ("wlst_released",)
 #: The methods that produce pseudo-labels.
 SELFTRAIN_METHODS: tuple[str, ...] = tuple(m for m in METHOD_NAMES if m.startswith(("st3d", "wlst")))
+
+_DISPLAY = {
+    "source_only": "Source Only",
+    "sn": "SN",
+    "st3d": "ST3D",
+    "st3d_sn": "ST3D (w/ SN)",
+    "wlst": "WLST",
+    "oracle": "Oracle",
+    "wlst_nms": "WLST (NMS fusion)",
+    "wlst_bayesian": "WLST (Bayesian fusion)",
+    "wlst_clocs": "WLST (CLOCs3D fusion)",
+    "wlst_detector_only": "WLST (detector only)",
+    "wlst_autolabeler_only": "WLST (autolabeler only)",
+    "wlst_released": "WLST (released code)",
+}
+
+
+def display_name(method: str) -> str:
+    """The paper-table name of a method (``"st3d_sn"`` -> ``"ST3D (w/ SN)"``)."""
+    return _DISPLAY.get(method, method)

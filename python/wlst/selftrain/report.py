@@ -9,23 +9,15 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from wlst.selftrain.names import display_name
+
 __all__ = ["format_pseudo_label_table", "format_results_table"]
 
-_NAMES = {
-    "source_only": "Source Only",
-    "sn": "SN",
-    "st3d": "ST3D",
-    "st3d_sn": "ST3D (w/ SN)",
-    "wlst": "WLST",
-    "oracle": "Oracle",
-}
 _ORDER = ("source_only", "st3d", "sn", "st3d_sn", "wlst")
 
 
 def _name(method: str) -> str:
-    from wlst.selftrain.framework import display_name
-
-    return _NAMES.get(method, display_name(method))
+    return display_name(method)
 
 
 def _ap(v: Any) -> str:
