@@ -274,16 +274,26 @@ fn rect_iou(a: [f64; 4], b: [f64; 4]) -> f64 {
 /// (four general half-planes) and agrees with it to rounding (tested below).
 #[inline]
 pub fn hull_rect_area(hull: &Poly, bb: &[f64; 4], area: f64, rect: [f64; 4]) -> f64 {
+    let (mut a, mut b) = (Poly::empty(), Poly::empty());
+    hull_rect_area_buf(hull, bb, area, rect, &mut a, &mut b)
+}
+
+/// [`hull_rect_area`] with caller-owned scratch polygons (no 0.5 kB copies per pair: only
+/// the live vertices move, and the buffers swap by reference).
+#[inline]
+fn hull_rect_area_buf(hull: &Poly, bb: &[f64; 4], area: f64, rect: [f64; 4], p0: &mut Poly, p1: &mut Poly) -> f64 {
     let cut = [bb[0] < rect[0], bb[1] < rect[1], bb[2] > rect[2], bb[3] > rect[3]];
     if !cut.iter().any(|&c| c) {
         return area;
     }
-    let mut cur = *hull;
-    let mut tmp = Poly::empty();
+    let n = hull.n.min(MAX_VERTS);
+    p0.v[..n].copy_from_slice(&hull.v[..n]);
+    p0.n = n;
+    let (mut cur, mut tmp) = (p0, p1);
     let sides = [(0usize, rect[0], true), (1, rect[1], true), (0, rect[2], false), (1, rect[3], false)];
     for (c, &(axis, v, above)) in cut.iter().zip(sides.iter()) {
         if *c {
-            clip_axis_into(&cur, axis, v, above, &mut tmp);
+            clip_axis_into(cur, axis, v, above, tmp);
             std::mem::swap(&mut cur, &mut tmp);
             if cur.n < 3 {
                 return 0.0;
@@ -301,6 +311,7 @@ fn hull_row(hull: &Poly, boxes2d: &[f64], mode: HullMode, out: &mut [f32]) {
         return;
     }
     let bb = poly_bbox(hull);
+    let (mut p0, mut p1) = (Poly::empty(), Poly::empty());
     for (o, r) in out.iter_mut().zip(boxes2d.chunks_exact(4)) {
         let rect = [r[0], r[1], r[2], r[3]];
         // broad phase: disjoint bounding rectangles never reach the clipper
@@ -312,7 +323,7 @@ fn hull_row(hull: &Poly, boxes2d: &[f64], mode: HullMode, out: &mut [f32]) {
             HullMode::HullBbox => rect_iou(bb, rect) as f32,
             HullMode::Hull => {
                 let ar = (rect[2] - rect[0]) * (rect[3] - rect[1]);
-                let inter = hull_rect_area(hull, &bb, area, rect);
+                let inter = hull_rect_area_buf(hull, &bb, area, rect, &mut p0, &mut p1);
                 let union = area + ar - inter;
                 if inter > 0.0 && union > 0.0 { (inter / union).clamp(0.0, 1.0) as f32 } else { 0.0 }
             }
