@@ -121,6 +121,20 @@ def test_augmented_sample_keeps_targets_and_ignores_with_their_points():
     np.testing.assert_array_equal(t3.ignore_boxes, f.boxes3d[[1]])
 
 
+def test_default_augmentation_steps():
+    from wlst.data.augment import StatisticalNormalization
+    from wlst.models.detector import default_augmentation
+
+    assert [type(s).__name__ for s in default_augmentation().steps] == ["RandomFlip", "WorldRotation", "WorldScaling"]
+    a = default_augmentation(ros=(0.7, 0.95), sn_delta=(-0.9, -0.5, -0.3))
+    assert [type(s).__name__ for s in a.steps][:2] == ["StatisticalNormalization", "ObjectScaling"]
+    assert a.steps[0] == StatisticalNormalization((-0.9, -0.5, -0.3), classes=("Car",))
+    assert (a.steps[1].low, a.steps[1].high, a.steps[1].classes) == (0.7, 0.95, ("Car",))
+    f = synth_frames(1)[0]
+    fr, t = augmented_sample(f, None, Compose(a.steps[:1]), np.random.default_rng(0))
+    np.testing.assert_allclose(t.boxes[:, 3:6], f.boxes3d[:, 3:6] + [-0.9, -0.5, -0.3])
+
+
 def test_resume_equals_uninterrupted(tmp_path):
     frames = synth_frames(6)
     cfg = DetectorTrainConfig(epochs=3, batch_size=2, lr=3e-3, progress=False, seed=3)

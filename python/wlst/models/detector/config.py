@@ -5,9 +5,10 @@ Ranges are in the unified LiDAR frame (metres; ground near z = 0, see :mod:`wlst
 ``point_range = (x_min, y_min, z_min, x_max, y_max, z_max)``.
 
 ``small`` covers the KITTI-protocol region only (the front camera's view: x in [0, 51.2],
-y in [-25.6, 25.6]) with 0.32 m pillars: a 160 x 160 pillar grid, a 2-stage 2D backbone
-(strides 2 and 4) and the head at stride 2 (0.64 m cells, 80 x 80 x 2 anchors). It trains at
-several frames per second on a 2-core CPU. ``full`` is the paper's detector range
+y in [-25.6, 25.6]) with 0.32 m pillars: a 160 x 160 pillar grid, a lean 2-stage 2D backbone
+(32 and 64 channels at strides 2 and 4, upsampled back to stride 1) and the head on the
+pillar grid (0.32 m cells, 160 x 160 x 2 anchors). It trains at about 12 frames per CPU-second
+with bf16 autocast on one AVX512-BF16 core. ``full`` is the paper's detector range
 [-75.2, 75.2] m in x and y, z in [-2, 4] m, with 0.2 m pillars (752 x 752) and wider layers;
 it is meant for a GPU.
 """
@@ -159,7 +160,10 @@ class CenterHeadConfig:
 
 
 def _small_backbone() -> BackboneConfig:
-    return BackboneConfig()
+    # lean stages (32 / 64 channels at strides 2 / 4) upsampled to the pillar resolution: the
+    # head sees 0.32 m cells, which gives ~3x more foreground anchors per car than stride 2
+    return BackboneConfig(layer_nums=(1, 2), layer_strides=(2, 2), num_filters=(32, 64),
+                          upsample_strides=(2, 4), num_upsample_filters=(32, 32))
 
 
 def _full_pillars() -> PillarConfig:

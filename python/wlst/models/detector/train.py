@@ -38,7 +38,16 @@ from torch import nn
 from tqdm import tqdm
 
 from wlst.config import to_dict
-from wlst.data.augment import Augmentation, Compose, Curriculum, RandomFlip, WorldRotation, WorldScaling
+from wlst.data.augment import (
+    Augmentation,
+    Compose,
+    Curriculum,
+    ObjectScaling,
+    RandomFlip,
+    StatisticalNormalization,
+    WorldRotation,
+    WorldScaling,
+)
 from wlst.data.frame import Frame
 from wlst.errors import CheckpointError, ConfigError, InvalidInputError
 from wlst.models.detector.api import DEFAULT_CLASS, DetectionTarget, Detections, DetectorBatch, make_batch
@@ -62,10 +71,23 @@ CHECKPOINT_NAME = "last.safetensors"
 CONFIG_NAME = "detector_config.json"
 
 
-def default_augmentation() -> Compose:
-    """The standard world augmentations: flip across the x axis (p = 0.5), rotation in
-    +-pi/4 and scaling in [0.95, 1.05] about the origin."""
-    return Compose((RandomFlip(), WorldRotation(math.pi / 4), WorldScaling(0.95, 1.05)))
+def default_augmentation(ros: tuple[float, float] | None = None,
+                         sn_delta: tuple[float, float, float] | None = None,
+                         class_name: str = DEFAULT_CLASS) -> Compose:
+    """The standard source augmentations.
+
+    Object level first (only where asked): statistical normalisation of ``class_name`` boxes
+    by ``sn_delta`` metres (the SN baseline), then random object scaling in ``ros`` (ST3D's
+    ROS, e.g. (0.7, 0.95) for Waymo -> KITTI); then the world augmentations: flip across the
+    x axis (p = 0.5), rotation in +-pi/4 and scaling in [0.95, 1.05] about the origin.
+    """
+    steps: list[Augmentation] = []
+    if sn_delta is not None:
+        steps.append(StatisticalNormalization(sn_delta, classes=(class_name,)))
+    if ros is not None:
+        steps.append(ObjectScaling(ros[0], ros[1], classes=(class_name,)))
+    steps += [RandomFlip(), WorldRotation(math.pi / 4), WorldScaling(0.95, 1.05)]
+    return Compose(tuple(steps))
 
 
 @dataclass(frozen=True)
