@@ -7,8 +7,8 @@ Ranges are in the unified LiDAR frame (metres; ground near z = 0, see :mod:`wlst
 ``small`` covers the KITTI-protocol region only (the front camera's view: x in [0, 51.2],
 y in [-25.6, 25.6]) with 0.32 m pillars: a 160 x 160 pillar grid, a lean 2-stage 2D backbone
 (32 and 64 channels at strides 2 and 4, upsampled back to stride 1) and the head on the
-pillar grid (0.32 m cells, 160 x 160 x 2 anchors). It trains at about 12 frames per CPU-second
-with bf16 autocast on one AVX512-BF16 core. ``full`` is the paper's detector range
+pillar grid (0.32 m cells, 160 x 160 x 2 anchors). It trains at about 10 frames per
+CPU-second (bf16 autocast, one AVX512-BF16 core, reading the frames from disk included). ``full`` is the paper's detector range
 [-75.2, 75.2] m in x and y, z in [-2, 4] m, with 0.2 m pillars (752 x 752) and wider layers;
 it is meant for a GPU.
 """
