@@ -236,3 +236,33 @@ def test_cli_errors_are_one_line(tiny_root: Path, tmp_path: Path, capsys: pytest
         main(["selftrain", "--method", "bogus", "--out", out])
     assert e.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_autolabeler_retraining_targets(exp: Experiment, tmp_path: Path) -> None:
+    from wlst.selftrain.store import PseudoLabelStore
+
+    b = np.array([[10.0, 0, 0.8, 4, 1.7, 1.5, 0], [20.0, 3, 0.8, 4, 1.7, 1.5, 0], [30.0, -3, 0.8, 4, 1.7, 1.5, 0]])
+    store = PseudoLabelStore(tmp_path / "wlst_released")
+    own = FramePseudoLabels.from_boxes(b, [0.5, 0.7, 0.65], source=np.ones(3, np.int8))
+    PseudoLabelStore(store.root / "autolabeler").save(PseudoLabelSet(("a",), (own,), 2))
+    fused = PseudoLabelSet(("a",), (FramePseudoLabels.from_boxes(b[:1], [0.9], ignore=[False]),), 2)
+    boxes, scores = exp._autolabeler_targets(METHODS["wlst_released"], store, 2, fused)
+    np.testing.assert_array_equal(boxes[0], b[1:])  # its own boxes with confidence >= 0.6
+    np.testing.assert_allclose(scores[0], [0.7, 0.65])
+    boxes, scores = exp._autolabeler_targets(METHODS["wlst"], store, 2, fused)
+    np.testing.assert_array_equal(boxes[0], b[:1])  # the fused labels (paper)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["wlst_clocs", "wlst_released", "wlst_bayesian"])
+def test_variant_runs_end_to_end(tiny_root: Path, tmp_path: Path, method: str) -> None:
+    from wlst.config import apply_overrides
+
+    # the 1-epoch detector scores every box under 0.1: keep them all so that CLOCs3D has pairs
+    cfg = apply_overrides(tiny_config(tiny_root, (method,)), ["detector.pointpillars.post.score_thresh=0.0"])
+    exp = Experiment(cfg, tmp_path / "run", progress=False, log=lambda s: None)
+    res = exp.run_all()
+    assert 0.0 <= res["methods"][method]["ap_3d"] <= 100.0
+    assert set(res["pseudo_labels"]) == {"detector", "autolabeler", "fused"}
+    if method == "wlst_clocs":
+        assert (tmp_path / "run" / "checkpoints" / "clocs3d.safetensors").exists()

@@ -122,30 +122,33 @@ TINY = DemoProfile(
     ),
 )
 
-#: ``wlst demo --quick``: a first look in a few minutes.
+#: ``wlst demo --quick``: a first look in about five minutes of two idle cores (the models are
+#: barely trained: expect AP_3D @0.7 near zero).
 QUICK = DemoProfile(
-    name="quick", source_frames=40, target_frames=45, target_val_fraction=1 / 3,
+    name="quick", source_frames=20, target_frames=30, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
-        pretrain=DetectorSchedule(epochs=4, batch_size=4),
-        autolabeler=_autolabeler(256, 2, 3, 64),
-        selftrain=SelfTrainSchedule(epochs=4, update_every=2, batch_size=4, cda_epochs=(2,),
+        pretrain=DetectorSchedule(epochs=6, batch_size=2),
+        autolabeler=_autolabeler(128, 2, 2, 64),
+        selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=2, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
     ),
 )
 
-#: ``wlst demo``: the comparison in about half an hour on a 2-core CPU.
+#: ``wlst demo``: the comparison in about half an hour of two idle cores (about 2,800
+#: detector frame-passes: 300 pre-training steps per detector, two self-training rounds of
+#: two epochs per method).
 DEFAULT = DemoProfile(
-    name="default", source_frames=160, target_frames=180, target_val_fraction=1 / 3,
+    name="default", source_frames=50, target_frames=90, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
-        pretrain=DetectorSchedule(epochs=8, batch_size=4),
-        autolabeler=_autolabeler(512, 6, 8, 64),
-        selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=4, cda_epochs=(4,),
-                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=2),
+        pretrain=DetectorSchedule(epochs=12, batch_size=2),
+        autolabeler=_autolabeler(256, 4, 6, 64),
+        selftrain=SelfTrainSchedule(epochs=4, update_every=2, batch_size=2, cda_epochs=(2,),
+                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
     ),
 )

@@ -526,6 +526,8 @@ class Experiment:
         target = self.target_train()
         prev_det = self.pretrained_detector(m.init)
         prev_aut = self.pretrained_autolabeler() if fused else None
+        if m.fusion == "clocs":
+            self.pretrained_detector("ros")  # CLOCs3D learns from the ROS detector's source outputs
         self._log_eval(name, 0, self._eval_stage(f"eval/pretrained_{m.init}", prev_det))
         score: TargetScore | None = None
         for r in tqdm(range(rounds), desc=f"{name} rounds", disable=not self.progress):
@@ -676,10 +678,16 @@ class Experiment:
             return F.Clocs3D.load(path)
         self._log("[clocs3d] training the fusion network on the source")
         src = self.source_train()
-        dets = predict_frames(self.load_detector(self.pretrained_detector("ros")), src, batch_size=4, progress=self.progress)
-        auts = Autolabeler.load(self.pretrained_autolabeler()).label_frames(src, progress=self.progress)
+        # the pre-trained models exist: WLST methods train them on every rank before round 0
+        det_ck = self.run.checkpoints / "detector_ros" / "last.safetensors"
+        aut_ck = self.run.checkpoints / "autolabeler_source" / "autolabeler.safetensors"
+        dets = predict_frames(self.load_detector(det_ck), src, batch_size=4, progress=self.progress)
+        auts = Autolabeler.load(aut_ck).label_frames(src, progress=self.progress)
         inputs = [F.FusionInputs.from_frame(f, d.boxes, d.scores, a.boxes, a.scores, a.box2d_index)
                   for f, d, a in zip(src, dets, auts)]
+        if not any(len(d) for d in dets):
+            raise ConfigError(f"CLOCs3D fusion: the pre-trained detector finds no box on the {len(src)} source frames, "
+                              "so there is nothing to train the fusion network on; pre-train longer (pretrain.epochs)")
         torch.manual_seed(self.cfg.seed)
         clocs = F.Clocs3D(F.Clocs3DConfig(seed=self.cfg.seed))
         fit = clocs.fit(list(zip(inputs, [_car_boxes(f) for f in src])))

@@ -1,0 +1,65 @@
+"""CI smoke test of the README's main command: ``wlst demo`` end to end on the ``--tiny``
+profile (about a minute of CPU; ``--quick`` takes longer than CI allows on 2 cores and is
+the slow-marked variant), checking ``results.json``'s schema and value ranges."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+METHODS = {"source_only", "sn", "st3d", "st3d_sn", "wlst", "oracle"}
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _demo(out: Path, *flags: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, OMP_NUM_THREADS="2")
+    p = subprocess.run([sys.executable, "-m", "wlst", "demo", *flags, "--out", str(out), "--quiet"], env=env,
+                       capture_output=True, text=True, timeout=3600, cwd=REPO)
+    assert p.returncode == 0, (p.stdout + p.stderr)[-4000:]
+    return p
+
+
+def _check_results(out: Path) -> dict[str, object]:
+    res = json.loads((out / "results.json").read_text())
+    assert set(res) == {"task", "methods", "pseudo_labels"}
+    assert res["task"] == "waymo_like->kitti_like"
+    assert set(res["methods"]) == METHODS
+    for name, m in res["methods"].items():
+        assert set(m) == {"ap_bev", "ap_3d", "closed_gap_bev", "closed_gap_3d"}, name
+        assert 0.0 <= m["ap_bev"] <= 100.0 and 0.0 <= m["ap_3d"] <= 100.0, name
+        for k in ("closed_gap_bev", "closed_gap_3d"):
+            assert m[k] is None or math.isfinite(m[k]), (name, k)
+    assert set(res["pseudo_labels"]) == {"detector", "autolabeler", "fused"}
+    for src, q in res["pseudo_labels"].items():
+        assert set(q) == {"recall", "precision"}, src
+        for v in q.values():
+            assert v is None or 0.0 <= v <= 100.0, src
+    for png in ("ap_over_epochs.png", "pseudo_label_quality.png"):
+        assert (out / "plots" / png).read_bytes()[:4] == b"\x89PNG"
+    assert list((out / "plots").glob("bev_wlst_round*.png"))
+    assert not list(out.rglob("*.tmp"))
+    return res
+
+
+def test_demo_tiny(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    p = _demo(out, "--tiny")
+    res = _check_results(out)
+    for row in ("Source Only", "SN", "ST3D (w/ SN)", "WLST", "Oracle", "Closed Gap", "L (fused)"):
+        assert row in p.stdout
+    # the finished run resumes to the same results without redoing anything
+    again = _demo(out, "--tiny", "--resume")
+    assert json.loads((out / "results.json").read_text()) == res
+    assert "[pretrain]" not in again.stdout and "WLST" in again.stdout
+
+
+@pytest.mark.slow
+def test_demo_quick(tmp_path: Path) -> None:
+    _demo(tmp_path / "demo", "--quick")
+    _check_results(tmp_path / "demo")
