@@ -116,7 +116,10 @@ class AnchorHeadConfig:
         num_dir_bins / dir_offset: direction classifier (resolves heading +- pi).
         focal_alpha / focal_gamma: sigmoid focal loss.
         cls_weight / box_weight / dir_weight / iou_weight: loss weights.
-        code_weights: per-coordinate weights of the box regression (x, y, z, dx, dy, dz, sin).
+        code_weights: per-coordinate weights of the box regression (x, y, z, dx, dy, dz, sin);
+            z and height count twice: on the simulated kitti_like set the 3D IoU at 0.7 is
+            limited by the vertical error (BEV AP 85 vs 3D AP 40 with equal weights; 43 with
+            these, same training).
     """
 
     anchor_size: tuple[float, float, float] = (3.9, 1.6, 1.56)
@@ -133,7 +136,7 @@ class AnchorHeadConfig:
     box_weight: float = 2.0
     dir_weight: float = 0.2
     iou_weight: float = 1.0
-    code_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    code_weights: tuple[float, ...] = (1.0, 1.0, 2.0, 1.0, 1.0, 2.0, 1.0)
 
 
 @dataclass(frozen=True)
