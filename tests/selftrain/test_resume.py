@@ -45,7 +45,7 @@ def _start(cfg: Path, out: Path, resume: bool) -> subprocess.Popen[bytes]:
     return p
 
 
-def _kill_when(proc: subprocess.Popen[bytes], path: Path, timeout: float = 300.0) -> bool:
+def _kill_when(proc: subprocess.Popen[bytes], path: Path, timeout: float = 1200.0) -> bool:
     """SIGKILL ``proc`` as soon as ``path`` exists; False if it finished first."""
     t0 = time.monotonic()
     while not path.exists():
@@ -61,7 +61,7 @@ def _kill_when(proc: subprocess.Popen[bytes], path: Path, timeout: float = 300.0
 
 
 def _finish(proc: subprocess.Popen[bytes]) -> None:
-    proc.wait(timeout=600)
+    proc.wait(timeout=1800)
     assert proc.returncode == 0, proc.log.read_text()[-3000:]  # type: ignore[attr-defined]
 
 

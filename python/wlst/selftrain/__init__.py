@@ -1,4 +1,17 @@
-"""Self-training: pseudo-label store, ST3D machinery and the WLST framework."""
+"""Self-training: pseudo-label store, ST3D machinery and the WLST framework.
+
+* :mod:`~wlst.selftrain.methods` — the methods of the paper's tables as typed configs and the
+  :class:`~wlst.selftrain.methods.ExperimentConfig` that runs them;
+* :mod:`~wlst.selftrain.framework` — :class:`~wlst.selftrain.framework.Experiment`: resumable
+  stages (pre-training, pseudo-label rounds, re-training, evaluation), DDP-aware;
+* :mod:`~wlst.selftrain.demo` — ``wlst demo``'s typed profiles (``TINY``, ``QUICK``, ``DEFAULT``);
+* :mod:`~wlst.selftrain.run_dir`, :mod:`~wlst.selftrain.store`, :mod:`~wlst.selftrain.plots`,
+  :mod:`~wlst.selftrain.report` — run directories, pseudo-label files (and KITTI export),
+  figures and tables;
+* :mod:`~wlst.selftrain.cli` — ``wlst pretrain / selftrain / pseudo-label / compare / demo``.
+
+The torch-dependent modules are imported on use (``import wlst.selftrain`` stays light).
+"""
 
 from wlst.selftrain.st3d import ST3DConfig, greedy_match, memory_ensemble, triplet_partition
 from wlst.selftrain.store import FramePseudoLabels, PseudoLabelSet, PseudoLabelStore

@@ -99,7 +99,8 @@ def _detector(pillar: float, out_channels: int, layers: tuple[int, int], filters
               up: int) -> DetectorChoice:
     return DetectorChoice(pointpillars=PointPillarsConfig(
         pillars=PillarConfig(pillar_size=(pillar, pillar), out_channels=out_channels),
-        backbone=BackboneConfig(layer_nums=layers, num_filters=filters, num_upsample_filters=(up, up))))
+        backbone=BackboneConfig(layer_nums=layers, layer_strides=(2, 2), num_filters=filters,
+                                upsample_strides=(1, 2), num_upsample_filters=(up, up))))
 
 
 def _autolabeler(points: int, seg: int, box: int, batch: int) -> AutolabelerConfig:
@@ -114,7 +115,7 @@ TINY = DemoProfile(
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=_detector(0.64, 16, (1, 1), (16, 32), 16),
-        pretrain=DetectorSchedule(epochs=1, batch_size=3),
+        pretrain=DetectorSchedule(epochs=1, batch_size=3, bf16=False),
         autolabeler=_autolabeler(128, 1, 1, 32),
         selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=3, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
@@ -123,31 +124,32 @@ TINY = DemoProfile(
 )
 
 #: ``wlst demo --quick``: a first look in about five minutes of two idle cores (the models are
-#: barely trained: expect AP_3D @0.7 near zero).
+#: barely trained: expect small APs).
 QUICK = DemoProfile(
-    name="quick", source_frames=20, target_frames=30, target_val_fraction=1 / 3,
+    name="quick", source_frames=60, target_frames=60, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
-        detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
+        detector=DetectorChoice(),
         pretrain=DetectorSchedule(epochs=6, batch_size=2),
-        autolabeler=_autolabeler(128, 2, 2, 64),
+        autolabeler=_autolabeler(128, 2, 3, 64),
         selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=2, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
     ),
 )
 
-#: ``wlst demo``: the comparison in about half an hour of two idle cores (about 2,800
-#: detector frame-passes: 300 pre-training steps per detector, two self-training rounds of
-#: two epochs per method).
+#: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
+#: ``small`` preset (bf16 where the CPU has it), 10 pre-training epochs (1,500 steps on 300
+#: source frames), three self-training rounds of two epochs per method on 200 target frames,
+#: 100 target frames for evaluation.
 DEFAULT = DemoProfile(
-    name="default", source_frames=50, target_frames=90, target_val_fraction=1 / 3,
+    name="default", source_frames=300, target_frames=300, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
-        detector=_detector(0.4, 32, (2, 3), (32, 64), 32),
-        pretrain=DetectorSchedule(epochs=12, batch_size=2),
+        detector=DetectorChoice(),
+        pretrain=DetectorSchedule(epochs=10, batch_size=2),
         autolabeler=_autolabeler(256, 4, 6, 64),
-        selftrain=SelfTrainSchedule(epochs=4, update_every=2, batch_size=2, cda_epochs=(2,),
+        selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=2, cda_epochs=(2, 4),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
     ),

@@ -413,7 +413,8 @@ class Experiment:
         from wlst.models.detector.train import predict_frames
 
         mine = self._shard(len(frames))
-        dets = predict_frames(model, _Picked(frames, mine), batch_size=4, progress=self.progress)
+        dets = predict_frames(model, _Picked(frames, mine), batch_size=4, progress=self.progress,
+                              bf16=self.cfg.pretrain.use_bf16())
         return self._gather(len(frames), mine, dets)
 
     def autolabel(self, path: Path, frames: Sequence[Frame]) -> list[Any]:
@@ -681,7 +682,8 @@ class Experiment:
         # the pre-trained models exist: WLST methods train them on every rank before round 0
         det_ck = self.run.checkpoints / "detector_ros" / "last.safetensors"
         aut_ck = self.run.checkpoints / "autolabeler_source" / "autolabeler.safetensors"
-        dets = predict_frames(self.load_detector(det_ck), src, batch_size=4, progress=self.progress)
+        dets = predict_frames(self.load_detector(det_ck), src, batch_size=4, progress=self.progress,
+                              bf16=self.cfg.pretrain.use_bf16())
         auts = Autolabeler.load(aut_ck).label_frames(src, progress=self.progress)
         inputs = [F.FusionInputs.from_frame(f, d.boxes, d.scores, a.boxes, a.scores, a.box2d_index)
                   for f, d, a in zip(src, dets, auts)]
