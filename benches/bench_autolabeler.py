@@ -7,7 +7,7 @@ Prints, for the same (untrained, BN statistics randomised) network:
   a direct transcription of the appendix costs;
 * ``wlst fp32``: :meth:`Autolabeler._infer` (folded batch norm, the 1088 layer split into a
   per-point and a per-frustum part, oneDNN fused linear+ReLU, duplicate rows not fed);
-* ``wlst bf16``: the same in bfloat16 (``AutolabelerConfig.inference_bf16``);
+* ``wlst bf16``: the same in bfloat16 (``AutolabelerConfig.inference_precision``);
 
 on two inputs: **dense** frustums (2048 distinct points each, the worst case) and, with
 ``--sim DIR``, the real frustums of a simulated dataset (their distinct-point counts as they
@@ -116,7 +116,6 @@ def _since(t: tuple[float, float]) -> tuple[float, float]:
 
 
 def time_label(al: Autolabeler, fs: FrustumSet, bf16: bool) -> tuple[float, float]:
-    al.config = al.net.config = AutolabelerConfig(inference_bf16=bf16, inference_batch_size=al.config.inference_batch_size)
     batches = inference_batches(fs.n_unique, al.config.inference_batch_size * al.config.num_points)
     with al.net.frozen(torch.bfloat16 if bf16 else torch.float32), torch.inference_mode():
         al._infer(fs.take(np.arange(4)))  # warm-up

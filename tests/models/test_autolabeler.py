@@ -4,6 +4,7 @@ empty frustums) against independent numpy references, on small synthetic scenes.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ from wlst.models.autolabeler.frustum import FrustumSet, frame_rng, points_in_box
 from wlst.models.autolabeler.nets import FCBN, AutolabelerNet
 from wlst.models.autolabeler.synthetic import synthetic_camera, synthetic_frame, synthetic_frames
 
-SMALL = AutolabelerConfig(num_points=128, num_mask_points=64, inference_batch_size=8)
+SMALL = AutolabelerConfig(num_points=128, num_mask_points=64, inference_batch_size=8, inference_precision="float32")
 
 
 @pytest.fixture(autouse=True)
@@ -207,8 +208,6 @@ def test_scale_object_about_bottom_centre() -> None:
 
 
 def test_empty_frustum_gives_no_box_and_is_counted(frames: list[Frame]) -> None:
-    from dataclasses import replace
-
     f = frames[2]
     # a 2D box in the sky: no point projects there
     b2 = np.concatenate([f.boxes2d, [[600.0, 0.0, 640.0, 2.0]]])
@@ -228,8 +227,6 @@ def test_empty_frustum_gives_no_box_and_is_counted(frames: list[Frame]) -> None:
 
 
 def test_class_filter_and_bad_index(frames: list[Frame]) -> None:
-    from dataclasses import replace
-
     f = frames[0]
     names = f.box2d_names.copy()
     names[0] = "Pedestrian"
@@ -241,8 +238,6 @@ def test_class_filter_and_bad_index(frames: list[Frame]) -> None:
 
 
 def test_rgb_channels_sample_the_image(tmp_path, frames: list[Frame]) -> None:
-    from dataclasses import replace
-
     from PIL import Image
 
     img = np.zeros((375, 1242, 3), np.uint8)
@@ -419,6 +414,14 @@ def test_label_is_deterministic_and_batch_invariant(frames: list[Frame]) -> None
         np.testing.assert_array_equal(x.box2d_index, z.box2d_index)
         assert x.boxes.dtype == np.float64 and x.scores.dtype == np.float32
         assert ((x.scores >= 0) & (x.scores <= 1)).all()
+    # bfloat16 labelling: deterministic too, and close to float32
+    bf = Autolabeler(replace(SMALL, inference_precision="bfloat16"))
+    bf.net.load_state_dict(al.net.state_dict())
+    assert bf.inference_dtype == torch.bfloat16 and al.inference_dtype == torch.float32
+    c, d = bf.label_frames(frames[:4]), bf.label_frames(frames[:4])
+    for x, y, z in zip(a, c, d):
+        np.testing.assert_array_equal(y.boxes, z.boxes)
+        assert np.median(np.abs(x.boxes - y.boxes)) < 0.05
     # the result does not depend on the frame's 3D labels
     w = al.label_frames([f.without_3d_labels() for f in frames[:4]])
     for x, y in zip(a, w):

@@ -9,6 +9,7 @@ field says where its default comes from. Configs round-trip through JSON with
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from wlst.errors import ConfigError
 
@@ -113,7 +114,11 @@ class FinetuneConfig:
         seg_min_score: a pseudo box is "confident" (its points become foreground labels of the
             refresh) when its score is >= this (the released code's threshold, 0.6).
         box_epochs: epochs of box-net re-training per call.
-        box_lr: Adam learning rate of the box nets (the caller may pass a per-round value).
+        box_lr: Adam learning rate of the box nets (the caller may pass a per-round value, e.g.
+            a one-cycle schedule's). 1e-4, not the paper's peak 1e-3: a fresh Adam at a
+            constant 1e-3 degraded a converged source model on ``waymo_like -> kitti_like``
+            even with near-ground-truth targets (R@0.7 41 -> 20 on held-out frames), 1e-4
+            improved it (41 -> 54).
         match_iou2d: a 2D box is matched to the pseudo box whose projected bounding rectangle
             has the highest IoU with it, if that IoU is >= this (one-to-one, greedy).
         batch_size, weight_decay, box2d_jitter, frames_per_chunk, seed, progress: as in
@@ -124,7 +129,7 @@ class FinetuneConfig:
     seg_lr: float = 1e-4
     seg_min_score: float = 0.6
     box_epochs: int = 5
-    box_lr: float = 1e-3
+    box_lr: float = 1e-4
     match_iou2d: float = 0.5
     batch_size: int = 128
     weight_decay: float = 1e-4
@@ -170,8 +175,11 @@ class AutolabelerConfig:
         inference_batch_size: frustums of ``num_points`` rows per forward pass in
             :meth:`Autolabeler.label_frames` (frustums with fewer distinct points share larger
             batches with the same row budget; 64 x 2048 rows take ~0.5 GB in float32).
-        inference_bf16: run labelling in bfloat16 autocast (faster on CPUs with AVX512-BF16;
-            off by default so labels match the float32 training exactly).
+        inference_precision: dtype of labelling: ``"float32"``, ``"bfloat16"``, or ``"auto"``
+            = bfloat16 on a CPU with native bf16 dot products (AVX512-BF16 or AMX), else
+            float32. On ``waymo_like -> kitti_like`` bf16 labels had the same quality as float32
+            (mean IoU 0.591 both, R@0.7 42.7 vs 42.2) at half the time; the boxes differ by a
+            few millimetres (median), rarely more where a bin or mask decision flips.
         seed: seed of the per-frame point sampling at inference (deterministic labels).
         train, finetune: default schedules.
     """
@@ -195,7 +203,7 @@ class AutolabelerConfig:
     iou_weight: float = 1.0
     dropout: float = 0.5
     inference_batch_size: int = 64
-    inference_bf16: bool = False
+    inference_precision: Literal["auto", "float32", "bfloat16"] = "auto"
     seed: int = 0
     train: AutolabelerTrainConfig = field(default_factory=AutolabelerTrainConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
@@ -211,6 +219,8 @@ class AutolabelerConfig:
             raise ConfigError("min_depth must be >= 0 and ray_depth > 0")
         if not (0 <= self.dropout < 1):
             raise ConfigError("dropout must be in [0, 1)")
+        if self.inference_precision not in ("auto", "float32", "bfloat16"):
+            raise ConfigError(f"inference_precision: 'auto', 'float32' or 'bfloat16', got {self.inference_precision!r}")
         if self.inference_batch_size < 1:
             raise ConfigError("inference_batch_size must be >= 1")
 

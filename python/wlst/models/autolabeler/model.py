@@ -544,6 +544,15 @@ class Autolabeler:
 
     # ------------------------------------------------------------------ inference
 
+    @property
+    def inference_dtype(self) -> torch.dtype:
+        """The dtype labelling runs in (``config.inference_precision`` resolved on this device)."""
+        p = self.config.inference_precision
+        if p == "auto":
+            native = self.device.type == "cpu" and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+            return torch.bfloat16 if native else torch.float32
+        return torch.bfloat16 if p == "bfloat16" else torch.float32
+
     def _infer(self, fs: FrustumSet) -> tuple[np.ndarray, np.ndarray]:
         """Final boxes (F, 7) in the unified LiDAR frame and scores (F,) of a frustum batch.
 
@@ -594,8 +603,7 @@ class Autolabeler:
                     b2i[fi].append(part.box2d_index[sel])
             pool, pooled = [], 0
 
-        dtype = torch.bfloat16 if cfg.inference_bf16 else torch.float32
-        with self.net.frozen(dtype), torch.inference_mode():
+        with self.net.frozen(self.inference_dtype), torch.inference_mode():
             for i in tqdm(range(len(frames)), desc="autolabeler label", disable=not progress, leave=False):
                 frame = frames[i]
                 fs, empty = extract_frustums(frame, cfg, frame_rng(cfg.seed, frame), frame_index=i)
