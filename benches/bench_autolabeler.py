@@ -25,12 +25,11 @@ import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from wlst.models.autolabeler import Autolabeler, AutolabelerConfig
 from wlst.models.autolabeler.model import inference_batches
 from wlst.models.autolabeler.frustum import FrustumSet, extract_frustums, frame_rng
-from wlst.models.autolabeler.nets import FCBN, AutolabelerNet, BoxNet
+from wlst.models.autolabeler.nets import AutolabelerNet, plain_box_net, plain_segment
 
 
 def _randomise_bn(net: torch.nn.Module) -> None:
@@ -41,43 +40,16 @@ def _randomise_bn(net: torch.nn.Module) -> None:
             m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
 
 
-def _fcbn(m: FCBN, h: torch.Tensor) -> torch.Tensor:
-    return F.relu(F.batch_norm(F.linear(h, m.linear.weight), m.bn.running_mean, m.bn.running_var,
-                               m.bn.weight, m.bn.bias, False, 0.0, m.bn.eps))
-
-
-def _plain_box(net: BoxNet, x: torch.Tensor) -> torch.Tensor:
-    b, m, c = x.shape
-    h = x.reshape(b * m, c)
-    for layer in net.mlp:
-        h = _fcbn(layer, h)
-    g = h.reshape(b, m, 512).amax(1)
-    return torch.cat([net.box_head[2](_fcbn(net.box_head[1], _fcbn(net.box_head[0], g))),
-                      net.iou_head[2](_fcbn(net.iou_head[1], _fcbn(net.iou_head[0], g)))], 1)
-
-
 def plain_forward(net: AutolabelerNet, pts: torch.Tensor, num_mask: int) -> torch.Tensor:
     """Direct transcription: seg net with the explicit concat, 1024-point gather, 2 box nets
     (stage 2 on the same points: the frame change costs nothing next to the MLPs)."""
-    seg = net.seg
-    b, n, c = pts.shape
-    h = pts.reshape(b * n, c)
-    for m in seg.local:
-        h = _fcbn(m, h)
-    f64 = h
-    for m in seg.glob:
-        h = _fcbn(m, h)
-    g = h.reshape(b, n, 1024).amax(1)
-    h = _fcbn(seg.cat, torch.cat([f64.reshape(b, n, 64), g[:, None].expand(b, n, 1024)], 2).reshape(b * n, 1088))
-    for m in seg.head:
-        h = _fcbn(m, h)
-    logits = seg.out(h).reshape(b, n, 2)
+    logits = plain_segment(net, pts)
     fg = (logits[..., 1] > logits[..., 0]).float()
     idx = torch.argsort(-fg + torch.rand_like(fg) * 0.5, dim=1)[:, :num_mask]
-    obj = pts.gather(1, idx[..., None].expand(-1, -1, c))
-    out = _plain_box(net.box1, obj)
+    obj = pts.gather(1, idx[..., None].expand(-1, -1, pts.shape[2]))
+    out, _ = plain_box_net(net.box1, obj)
     if net.box2 is not None:
-        out = _plain_box(net.box2, obj)
+        out, _ = plain_box_net(net.box2, obj)
     return out
 
 

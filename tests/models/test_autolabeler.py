@@ -9,7 +9,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 
 import wlst
 from wlst.boxes import box_corners
@@ -25,7 +24,7 @@ from wlst.models.autolabeler import (
 )
 from wlst.models.autolabeler.coder import BoxCoder
 from wlst.models.autolabeler.frustum import FrustumSet, frame_rng, points_in_box, ray_angles, scale_object, to_lidar
-from wlst.models.autolabeler.nets import FCBN, AutolabelerNet
+from wlst.models.autolabeler.nets import FCBN, AutolabelerNet, plain_segment
 from wlst.models.autolabeler.synthetic import synthetic_camera, synthetic_frame, synthetic_frames
 
 SMALL = AutolabelerConfig(num_points=128, num_mask_points=64, inference_batch_size=8, inference_precision="float32")
@@ -265,29 +264,6 @@ def test_rgb_channels_sample_the_image(tmp_path, frames: list[Frame]) -> None:
 # ------------------------------------------------------------------ networks
 
 
-def _reference_seg(net: AutolabelerNet, x: torch.Tensor) -> torch.Tensor:
-    """The appendix's segmentation net written plainly (explicit 1088 concat), eval mode."""
-    seg = net.seg
-
-    def fcbn(m: FCBN, h: torch.Tensor) -> torch.Tensor:
-        return F.relu(F.batch_norm(F.linear(h, m.linear.weight), m.bn.running_mean, m.bn.running_var,
-                                   m.bn.weight, m.bn.bias, False, 0.0, m.bn.eps))
-
-    b, n, c = x.shape
-    h = x.reshape(b * n, c)
-    for m in seg.local:
-        h = fcbn(m, h)
-    f64 = h
-    for m in seg.glob:
-        h = fcbn(m, h)
-    g = h.reshape(b, n, 1024).amax(1)
-    cat = torch.cat([f64.reshape(b, n, 64), g[:, None].expand(b, n, 1024)], 2).reshape(b * n, 1088)
-    h = fcbn(seg.cat, cat)
-    for m in seg.head:
-        h = fcbn(m, h)
-    return F.linear(h, seg.out.weight, seg.out.bias).reshape(b, n, 2)
-
-
 def _randomise_bn(net: torch.nn.Module, seed: int = 0) -> None:
     g = torch.Generator().manual_seed(seed)
     for m in net.modules():
@@ -319,7 +295,7 @@ def test_folded_inference_equals_plain_network() -> None:
     _randomise_bn(net)
     net.eval()
     x = torch.randn(3, 50, 3) * 3
-    ref = _reference_seg(net, x)
+    ref = plain_segment(net, x)
     with torch.no_grad():
         ours = net.segment(x)
         with net.frozen(torch.float32):

@@ -35,7 +35,7 @@ from torch import nn
 from wlst.models.autolabeler.coder import BoxCoder, BoxHeadOutput
 from wlst.models.autolabeler.config import AutolabelerConfig
 
-__all__ = ["AutolabelerNet", "BoxNet", "NetOutput", "SegNet", "StageOutput"]
+__all__ = ["AutolabelerNet", "BoxNet", "NetOutput", "SegNet", "StageOutput", "plain_box_net", "plain_segment"]
 
 
 def _has_fused_linear() -> bool:
@@ -293,3 +293,46 @@ class AutolabelerNet(nn.Module):
             box2 = torch.cat([cxy, c1[:, 2:3] + res[:, 2:3], res[:, 3:6], h[:, None]], dim=1)
             stages.append(StageOutput(head2, iou2, box2, c1, h1))
         return NetOutput(tuple(stages), m)
+
+
+def _plain_fcbn(m: nn.Module, h: torch.Tensor) -> torch.Tensor:
+    assert isinstance(m, FCBN) and m.bn.running_mean is not None and m.bn.running_var is not None
+    return F.relu(F.batch_norm(F.linear(h, m.linear.weight), m.bn.running_mean, m.bn.running_var,
+                               m.bn.weight, m.bn.bias, False, 0.0, m.bn.eps))
+
+
+def plain_segment(net: AutolabelerNet, x: torch.Tensor) -> torch.Tensor:
+    """The appendix's segmentation net transcribed plainly, eval-mode statistics: separate
+    linear and batch-norm ops and the explicit 1088-wide concatenation of the 64-d point
+    feature with the broadcast global feature. ``(B, N, C)`` -> ``(B, N, 2)`` logits.
+
+    Not used by the autolabeler: it is the independent reference of the tests and the
+    baseline of ``benches/bench_autolabeler.py``.
+    """
+    seg = net.seg
+    b, n, c = x.shape
+    h = x.reshape(b * n, c)
+    for m in seg.local:
+        h = _plain_fcbn(m, h)
+    f64 = h
+    for m in seg.glob:
+        h = _plain_fcbn(m, h)
+    g = h.reshape(b, n, 1024).amax(1)
+    cat = torch.cat([f64.reshape(b, n, 64), g[:, None].expand(b, n, 1024)], 2).reshape(b * n, 1088)
+    h = _plain_fcbn(seg.cat, cat)
+    for m in seg.head:
+        h = _plain_fcbn(m, h)
+    return F.linear(h, seg.out.weight, seg.out.bias).reshape(b, n, 2)
+
+
+def plain_box_net(net: BoxNet, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:class:`BoxNet` transcribed plainly (see :func:`plain_segment`): ``(B, M, C)`` ->
+    (box-head ``(B, D)``, IoU logit ``(B,)``)."""
+    b, m, c = x.shape
+    h = x.reshape(b * m, c)
+    for layer in net.mlp:
+        h = _plain_fcbn(layer, h)
+    g = h.reshape(b, m, 512).amax(1)
+    box = net.box_head[2](_plain_fcbn(net.box_head[1], _plain_fcbn(net.box_head[0], g)))
+    iou = net.iou_head[2](_plain_fcbn(net.iou_head[1], _plain_fcbn(net.iou_head[0], g)))
+    return box, iou[:, 0]
