@@ -53,7 +53,7 @@ def test_torchrun_two_cpu_ranks(tiny_root: Path, tmp_path: Path) -> None:
     stored = PseudoLabelStore(out / "pseudo_labels" / "st3d").load(0)
     assert stored.frame_ids == target.frame_ids
     for (fid, lab), d in zip(stored, dets):
-        ref = triplet_partition(FramePseudoLabels.from_boxes(d.boxes, d.iou_scores), cfg.st3d.pos_thresh,
+        ref = triplet_partition(FramePseudoLabels.from_boxes(d.boxes, d.scores), cfg.st3d.pos_thresh,
                                 cfg.st3d.neg_thresh)
         assert len(lab) == len(ref), fid
         np.testing.assert_allclose(lab.boxes, ref.boxes, atol=1e-4)

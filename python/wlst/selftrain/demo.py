@@ -139,16 +139,17 @@ QUICK = DemoProfile(
 )
 
 #: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
-#: ``small`` preset (bf16 where the CPU has it), 10 pre-training epochs (1,500 steps on 300
-#: source frames), three self-training rounds of two epochs per method on 200 target frames,
-#: 100 target frames for evaluation.
+#: ``small`` preset (bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
+#: source frames), the autolabeler at 256 points (3 segmentation + 5 box epochs), three
+#: self-training rounds of two epochs per method on 200 target frames, 100 target frames for
+#: evaluation.
 DEFAULT = DemoProfile(
-    name="default", source_frames=300, target_frames=300, target_val_fraction=1 / 3,
+    name="default", source_frames=250, target_frames=300, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=DetectorChoice(),
-        pretrain=DetectorSchedule(epochs=10, batch_size=2),
-        autolabeler=_autolabeler(256, 4, 6, 64),
+        pretrain=DetectorSchedule(epochs=8, batch_size=2),
+        autolabeler=_autolabeler(256, 3, 5, 64),
         selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=2, cda_epochs=(2, 4),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,

@@ -571,8 +571,11 @@ class Experiment:
                     fcfg: FinetuneConfig = replace(self.cfg.autolabeler.finetune, seg_epochs=sched.autolabeler_seg_epochs,
                                                    box_epochs=sched.autolabeler_box_epochs, seed=self.cfg.seed,
                                                    progress=self.progress)
-                    logs = al.finetune(target, boxes, scores, config=fcfg, box_lr=self._round_lr(r, rounds),
-                                       round_index=r)
+                    # the autolabeler keeps its own (lower) box learning rate, following the
+                    # detector's per-round envelope: the detector's 1e-3 peak degraded it
+                    # (R@0.7 of its target boxes 25 -> 14 in one round of the default demo)
+                    box_lr = fcfg.box_lr * self._round_lr(r, rounds) / sched.lr
+                    logs = al.finetune(target, boxes, scores, config=fcfg, box_lr=box_lr, round_index=r)
                     for i, lg in enumerate(logs):
                         self._metric(f"train/{name}/round{r}/autolabeler/{lg.phase}{lg.epoch}",
                                      {"kind": "train", "stage": f"{name}/round{r}/autolabeler", **_epoch_log(lg),
@@ -702,7 +705,8 @@ class Experiment:
         c = self.cfg.st3d
         labels = []
         for f, d in zip(target, dets):
-            new = triplet_partition(FramePseudoLabels.from_boxes(d.boxes, d.iou_scores), c.pos_thresh, c.neg_thresh)
+            quality = d.scores if c.score == "confidence" else d.iou_scores
+            new = triplet_partition(FramePseudoLabels.from_boxes(d.boxes, quality), c.pos_thresh, c.neg_thresh)
             if c.memory_ensemble and old is not None:
                 new = memory_ensemble(old.get(f.frame_id), new, c)
             labels.append(new)

@@ -15,6 +15,7 @@ new objects (nothing is mutated, nothing is global).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -27,10 +28,25 @@ __all__ = ["ST3DConfig", "triplet_partition", "memory_ensemble", "greedy_match"]
 
 @dataclass(frozen=True)
 class ST3DConfig:
-    """ST3D pseudo-label settings (defaults: Waymo -> KITTI in REFERENCE.md)."""
+    """ST3D pseudo-label settings (defaults: Waymo -> KITTI in REFERENCE.md).
+
+    Attributes:
+        pos_thresh / neg_thresh: triplet partition thresholds on the quality score.
+        score: which detector score the partition reads. ``"confidence"`` (default):
+            :attr:`Detections.scores`, ``cls^(1-a) * iou^a``; ``"iou"``: the IoU branch alone
+            (``Detections.iou_scores``), as ST3D with SECOND-IoU's second-stage IoU head.
+            The built-in single-stage heads train their IoU branch on foreground anchors only,
+            so on background it is uncalibrated: partitioning on it alone let false positives
+            with a high IoU guess become positives, and the positives grew 1.4k -> 3.3k ->
+            6.3k over three rounds on 200 kitti_like frames (precision @0.7 25 -> 8 %). The
+            confidence multiplies in the classification probability, which is trained on
+            background too.
+        match_iou / ignore_misses / remove_misses / memory_ensemble: memory ensemble and voting.
+    """
 
     pos_thresh: float = 0.6
     neg_thresh: float = 0.25
+    score: Literal["confidence", "iou"] = "confidence"
     match_iou: float = 0.1
     ignore_misses: int = 2
     remove_misses: int = 3
