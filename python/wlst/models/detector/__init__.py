@@ -24,6 +24,7 @@ from wlst.models.detector.config import (
     PillarConfig,
     PointPillarsConfig,
     PostProcessConfig,
+    RefineConfig,
 )
 from wlst.models.detector.pointpillars import PointPillars
 from wlst.models.detector.train import (
@@ -49,6 +50,7 @@ __all__ = [
     "PointPillars",
     "PointPillarsConfig",
     "PostProcessConfig",
+    "RefineConfig",
     "TrainResult",
     "default_augmentation",
     "make_batch",

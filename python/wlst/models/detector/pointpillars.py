@@ -8,6 +8,10 @@ direction-bin classifier and an **IoU logit** whose sigmoid predicts the 3D IoU 
 box with its ground truth (trained with BCE against ``wlst._core.iou_3d`` of the detached
 decoded box, as SECOND-IoU). The box confidence is ``cls^(1-a) * iou^a``.
 
+With ``PointPillarsConfig.refine`` set, a point-based second stage
+(:mod:`~wlst.models.detector.refine`) refines the first stage's post-NMS boxes and replaces
+their IoU score (off by default).
+
 Why anchors (and not centres) for the main detector: the anchor formulation is SECOND-IoU's,
 the paper's second detector, and it makes ST3D's triplet partition exact and cheap — an anchor
 is positive / negative / ignored by its rotated BEV IoU with target boxes / ignore boxes
@@ -32,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from wlst import _core
+from wlst.boxes import wrap_angle
 from wlst.models.detector.api import DetectionTarget, Detections, DetectorBatch
 from wlst.models.detector.config import AnchorHeadConfig, PointPillarsConfig
 from wlst.models.detector.losses import (
@@ -43,7 +48,8 @@ from wlst.models.detector.losses import (
     sin_difference,
 )
 from wlst.models.detector.pillars import BEVBackbone, PillarEncoder, _init_bias
-from wlst.models.detector.postprocess import postprocess
+from wlst.models.detector.postprocess import nms_bev, postprocess
+from wlst.models.detector.refine import RefineHead, frame_seed, jitter_boxes, refine_detections, refine_losses
 
 __all__ = ["AnchorAssignment", "AnchorHead", "PointPillars", "assign_anchors", "split_targets_by_range"]
 
@@ -151,6 +157,8 @@ class PointPillars(nn.Module):
         self.encoder = PillarEncoder(cfg.pillars)
         self.backbone = BEVBackbone(cfg.backbone, cfg.pillars.out_channels)
         self.head = AnchorHead(cfg.head, self.backbone.out_channels)
+        #: the optional second stage (None unless ``cfg.refine`` is set)
+        self.refine_head = RefineHead(cfg.refine) if cfg.refine is not None else None
         self._anchor_cache: dict[tuple[int, int], npt.NDArray[np.float64]] = {}
 
     # --- anchors --------------------------------------------------------------------------
@@ -190,9 +198,10 @@ class PointPillars(nn.Module):
         cls, box, d, iou, anchors = self._raw(batch)
         anchors_np = anchors.detach().double().cpu().numpy()
         dev = cls.device
-        labels, gts, gt_rows = [], [], []
+        labels, gts, gt_rows, in_range = [], [], [], []
         for b, t in enumerate(batch.targets):
             t = split_targets_by_range(t, self.cfg.pillars.point_range)
+            in_range.append(t)
             asg = assign_anchors(anchors_np, t, hc)
             labels.append(torch.from_numpy(asg.labels))
             pos = asg.labels == 1
@@ -234,13 +243,56 @@ class PointPillars(nn.Module):
             zero = box.sum() * 0.0 + d.sum() * 0.0 + iou.sum() * 0.0
             l_box = l_dir = l_iou = zero
         total = hc.cls_weight * l_cls + hc.box_weight * l_box + hc.dir_weight * l_dir + hc.iou_weight * l_iou
-        return {"loss": total, "cls": l_cls.detach(), "box": l_box.detach(), "dir": l_dir.detach(),
-                "iou": l_iou.detach(), "num_pos": posm.sum().detach().to(cls.dtype)}
+        out = {"cls": l_cls.detach(), "box": l_box.detach(), "dir": l_dir.detach(),
+               "iou": l_iou.detach(), "num_pos": posm.sum().detach().to(cls.dtype)}
+        if self.refine_head is not None:
+            rc = self.refine_head.cfg
+            rois = self._train_rois(batch, in_range, cls, box, d, anchors)
+            rl = refine_losses(self.refine_head, batch.points, rois, in_range)
+            total = total + rc.box_weight * rl["refine_box"] + rc.iou_weight * rl["refine_iou"]
+            out.update({k: v.detach() for k, v in rl.items()})
+        return {"loss": total, **out}
+
+    def _train_rois(self, batch: DetectorBatch, targets: list[DetectionTarget], cls: torch.Tensor,
+                    box: torch.Tensor, d: torch.Tensor, anchors: torch.Tensor) -> list[npt.NDArray[np.float64]]:
+        """Per frame the second stage's (M_i, 7) training ROIs: the first stage's detached best
+        boxes (top ``train_pre_nms`` anchors by classification, NMS at ``train_nms_iou``, at most
+        ``train_rois`` kept) plus ``gt_copies`` jittered copies of every target box."""
+        assert self.refine_head is not None
+        rc, hc = self.refine_head.cfg, self.cfg.head
+        out = []
+        for b, t in enumerate(targets):
+            parts = []
+            if rc.train_rois:
+                with torch.no_grad():
+                    top = torch.topk(cls[b].detach(), min(rc.train_pre_nms, cls.shape[1])).indices
+                    dec = decode_residual(box[b, top].detach(), anchors[top])
+                    dec[:, 6] = apply_direction(dec[:, 6], d[b, top].argmax(-1), hc.dir_offset, hc.num_dir_bins)
+                    bb = dec.double().cpu().numpy()
+                    bb[:, 3:6] = np.maximum(bb[:, 3:6], 1e-3)
+                    bb[:, 6] = wrap_angle(bb[:, 6])
+                    score = torch.sigmoid(cls[b, top]).float().cpu().numpy()
+                parts.append(bb[nms_bev(bb, score, rc.train_nms_iou, rc.train_rois)])
+            if rc.gt_copies and len(t.boxes):
+                rng = np.random.default_rng(frame_seed(batch.points[b]))
+                parts.append(jitter_boxes(t.boxes, rc.gt_copies, rc, rng))
+            out.append(np.concatenate(parts) if parts else np.zeros((0, 7)))
+        return out
 
     # --- evaluation step ------------------------------------------------------------------
     @torch.no_grad()
     def predict(self, batch: DetectorBatch) -> list[Detections]:
-        """Per frame, its detections after score threshold, top-k and rotated NMS."""
+        """Per frame, its detections after score threshold, top-k and rotated NMS; with the
+        second stage enabled, those refined (:func:`~wlst.models.detector.refine.refine_detections`)."""
+        dets = self.predict_rois(batch)
+        if self.refine_head is None:
+            return dets
+        return refine_detections(self.refine_head, batch.points, dets, self.cfg.post)
+
+    @torch.no_grad()
+    def predict_rois(self, batch: DetectorBatch) -> list[Detections]:
+        """The first stage's detections (score threshold, top-k, rotated NMS): the final
+        detections of the single-stage detector, the ROIs of the second stage."""
         hc = self.cfg.head
         cls, box, d, iou, anchors = self._raw(batch)
         out = []
