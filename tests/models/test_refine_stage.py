@@ -235,7 +235,9 @@ def test_config_json_round_trip_and_validation():
         assert back == cfg
         assert (back.refine is None) == (cfg.refine is None)
     assert isinstance(back.refine, RefineConfig) and back.refine.enlarge == (1.0, 0.5, 0.2)
-    assert PointPillars(PointPillarsConfig.small()).refine_head is None
+    assert PointPillars(PointPillarsConfig()).refine_head is None  # bare config: single stage
+    assert PointPillarsConfig.small().refine == RefineConfig() == PointPillarsConfig.full().refine
+    assert PointPillars(replace(PointPillarsConfig.small(), refine=None)).refine_head is None
     assert not any(k.startswith("refine") for k in PointPillars(tiny_pillars_config()).state_dict())
     with pytest.raises(ConfigError, match="num_points"):
         RefineConfig(num_points=0)

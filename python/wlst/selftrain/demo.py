@@ -28,7 +28,7 @@ from typing import Any
 
 from wlst.errors import ConfigError
 from wlst.models.autolabeler.config import AutolabelerConfig, AutolabelerTrainConfig, FinetuneConfig
-from wlst.models.detector.config import BackboneConfig, PillarConfig, PointPillarsConfig
+from wlst.models.detector.config import BackboneConfig, PillarConfig, PointPillarsConfig, RefineConfig
 from wlst.selftrain.methods import (
     ALL_METHODS,
     DataConfig,
@@ -100,7 +100,9 @@ def _detector(pillar: float, out_channels: int, layers: tuple[int, int], filters
     return DetectorChoice(pointpillars=PointPillarsConfig(
         pillars=PillarConfig(pillar_size=(pillar, pillar), out_channels=out_channels),
         backbone=BackboneConfig(layer_nums=layers, layer_strides=(2, 2), num_filters=filters,
-                                upsample_strides=(1, 2), num_upsample_filters=(up, up))))
+                                upsample_strides=(1, 2), num_upsample_filters=(up, up)),
+        # a narrow second stage, so that the smoke test runs the two-stage path too
+        refine=RefineConfig(num_points=32, point_mlp=(16, 32), head_mlp=(32,), train_rois=8, train_pre_nms=64)))
 
 
 def _autolabeler(points: int, seg: int, box: int, batch: int) -> AutolabelerConfig:
@@ -139,7 +141,7 @@ QUICK = DemoProfile(
 )
 
 #: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
-#: ``small`` preset (bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
+#: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
 #: source frames), the autolabeler at 256 points (3 segmentation + 5 box epochs), three
 #: self-training rounds of two epochs per method on 200 target frames, 100 target frames for
 #: evaluation.
