@@ -175,6 +175,8 @@ def test_results_json_closed_gap_and_tables(exp: Experiment) -> None:
     assert no_oracle["methods"]["wlst"]["closed_gap_3d"] is None
     same = exp.results_json({"source_only": res["source_only"], "oracle": res["source_only"]})
     assert same["methods"]["oracle"]["closed_gap_bev"] is None  # undefined, not a crash
+    inverted = exp.results_json({"source_only": res["oracle"], "wlst": res["wlst"], "oracle": res["source_only"]})
+    assert inverted["methods"]["wlst"]["closed_gap_3d"] is None  # oracle below source-only: no gap to close
     table = format_results_table(out)
     lines = table.splitlines()
     assert lines[0].startswith("waymo_like->kitti_like")

@@ -846,6 +846,10 @@ def _num(x: float) -> float | None:
 
 
 def _safe_gap(fn: Callable[[float, float, float], float], a: float, s: float, o: float) -> float | None:
+    """The closed gap, or None where it is undefined: the oracle not above source-only (e.g.
+    the barely trained models of ``wlst demo --quick``) or non-finite APs."""
+    if not o > s:
+        return None
     try:
         v = fn(a, s, o)
     except ValueError:
