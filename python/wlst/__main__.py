@@ -2,4 +2,5 @@
 
 from wlst.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # not when a spawned worker process (--jobs) re-imports this module
+    raise SystemExit(main())

@@ -26,7 +26,7 @@ TIMING = {"seconds", "fps", "frustums_per_s"}
 
 def _cmd(cfg: Path, out: Path, resume: bool) -> list[str]:
     cmd = [sys.executable, "-m", "wlst", "compare", "--config", str(cfg), "--out", str(out),
-           "--methods", ",".join(METHODS), "--threads", "1", "--quiet"]
+           "--methods", ",".join(METHODS), "--threads", "1", "--jobs", "1", "--quiet"]
     return cmd + (["--resume"] if resume else [])
 
 

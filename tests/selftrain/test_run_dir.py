@@ -60,3 +60,27 @@ def test_resume_ignores_methods_and_names_the_difference(tmp_path: Path) -> None
     assert RunDir(tmp_path / "run").config()["methods"] == ["wlst"]
     with pytest.raises(ConfigError, match="config.json missing"):
         RunDir(tmp_path / "none").config()
+
+
+def _mark_many(root: str, worker: int, n: int) -> None:
+    r = RunDir(root)
+    for i in range(n):
+        r.mark_done(f"w{worker}/stage{i}", i=i)
+
+
+def test_concurrent_mark_done_loses_nothing(tmp_path: Path) -> None:
+    """Processes marking stages in one run directory at once (``--jobs``) lose no update."""
+    import multiprocessing as mp
+
+    r = RunDir(tmp_path)
+    r.create({}, resume=False)
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_mark_many, args=(str(tmp_path), w, 40)) for w in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=120)
+        assert p.exitcode == 0
+    done = r.state()["done"]
+    assert len(done) == 120
+    assert all(done[f"w{w}/stage{i}"] == {"i": i} for w in range(3) for i in range(40))

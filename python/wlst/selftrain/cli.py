@@ -55,8 +55,18 @@ def _common(p: argparse.ArgumentParser, out_default: str | None = None, data: bo
                        help="target evaluation: KITTI (front-camera FoV, moderate) or ring view "
                             "(default: kitti for a KITTI target)")
     r = p.add_argument_group("execution")
-    r.add_argument("--threads", type=int, default=None, metavar="N", help="torch / wlst threads per process")
+    r.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="torch / wlst threads per process (with --jobs > 1: per worker; default the cores shared out)")
+    r.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes running independent stages side by side (default: 2 on a CPU with >= 2 "
+                        "cores, 1 with a GPU or under torchrun; 1 runs every stage in this process)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _jobs(args: argparse.Namespace) -> int:
+    from wlst.selftrain.parallel import jobs_for
+
+    return jobs_for(getattr(args, "jobs", None))
 
 
 def _threads(args: argparse.Namespace) -> None:
@@ -161,7 +171,7 @@ def _cmd_selftrain(args: argparse.Namespace) -> int:
 
     name = method_for(args.method, args.fusion)
     exp = _experiment(args, methods=(name,))
-    results = exp.run_all()
+    results = exp.run_all(jobs=_jobs(args), threads=args.threads)
     _print_tables(exp, results)
     return 0
 
@@ -173,7 +183,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not methods:
         raise ValueError("--methods: give at least one method")
     exp = _experiment(args, methods=methods)
-    results = exp.run_all()
+    results = exp.run_all(jobs=_jobs(args), threads=args.threads)
     _print_tables(exp, results)
     return 0
 
@@ -225,7 +235,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     main = D.init_distributed().is_main
     t0 = time.perf_counter()
     results = run_demo(profile, args.out, resume=args.resume, overrides=args.overrides, methods=methods,
-                       progress=not args.quiet, log=print if main else (lambda s: None))
+                       progress=not args.quiet, log=print if main else (lambda s: None), jobs=_jobs(args),
+                       threads=args.threads)
     if main:
         print()
         print(format_results_table(results))

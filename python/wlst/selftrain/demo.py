@@ -187,7 +187,7 @@ def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,
 
 def run_demo(profile: DemoProfile, out: str | Path, resume: bool = False, overrides: Sequence[str] = (),
              methods: Sequence[str] | None = None, progress: bool = True,
-             log: Callable[[str], None] = print) -> dict[str, Any]:
+             log: Callable[[str], None] = print, jobs: int = 1, threads: int | None = None) -> dict[str, Any]:
     """Simulate, pre-train, run every method, write ``out/results.json`` and the plots.
 
     Args:
@@ -198,6 +198,9 @@ def run_demo(profile: DemoProfile, out: str | Path, resume: bool = False, overri
         methods: the methods to run (default: the profile's).
         progress: tqdm progress bars.
         log: one-line progress messages.
+        jobs / threads: worker processes for independent stages and threads of each
+            (:meth:`~wlst.selftrain.framework.Experiment.run_all`; ``wlst demo`` uses 2 x 1
+            on a 2-core CPU).
 
     Returns:
         The content of ``results.json``.
@@ -217,4 +220,4 @@ def run_demo(profile: DemoProfile, out: str | Path, resume: bool = False, overri
         while not exp.run.is_done("simulate"):
             time.sleep(0.5)
     D.barrier(exp.dist)
-    return exp.run_all()
+    return exp.run_all(jobs=jobs, threads=threads)

@@ -752,9 +752,20 @@ class Experiment:
                            lab.positive_boxes, gt_boxes=gt[i])
 
     # ------------------------------------------------------------------ whole run
-    def run_all(self) -> dict[str, Any]:
+    def run_all(self, jobs: int = 1, threads: int | None = None) -> dict[str, Any]:
         """Run every method of the config; returns (and, on rank 0, writes) ``results.json``
-        (schema in :func:`results_json`) and the plots."""
+        (schema in :func:`results_json`) and the plots.
+
+        Args:
+            jobs: worker processes running independent stages side by side
+                (:mod:`wlst.selftrain.parallel`); 1: every stage in this process, in order.
+                Same results either way at the same thread count.
+            threads: torch / wlst threads of each worker (default: the cores shared out).
+        """
+        if jobs > 1:
+            from wlst.selftrain.parallel import run_units
+
+            run_units(self, jobs, threads, progress=self.progress, log=self._print)
         results: dict[str, MethodResult] = {}
         for name in self.cfg.methods:
             results[name] = self.run_method(name)

@@ -15,11 +15,15 @@ Layout of ``runs/<name>/``::
 
 Everything is written atomically or append-only with fsync, so ``kill -9`` at any moment
 leaves a directory that :class:`RunDir` can resume from: a torn last metrics line (the only
-possible damage) is dropped on read.
+possible damage) is dropped on read. Several processes may work in one run directory at once
+(``--jobs``, :mod:`wlst.selftrain.parallel`): updates of ``state.json`` are serialised by an
+advisory lock (``.state.lock``, ``flock``), and metrics lines are single appends.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 from collections.abc import Iterator, Mapping
@@ -94,11 +98,24 @@ class RunDir:
             return {}
         return dict(json.loads(p.read_text()))
 
+    @contextlib.contextmanager
+    def _state_lock(self) -> Iterator[None]:
+        """Exclusive lock of the state's read-modify-write (between processes; released by
+        the kernel when the holder dies, so a ``kill -9`` cannot leave it held)."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / ".state.lock", "a+b") as f:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
     def update_state(self, **kv: Any) -> dict[str, Any]:
-        """Merge ``kv`` into the state and rewrite it atomically."""
-        s = self.state()
-        s.update(kv)
-        save_json_atomic(self.root / "state.json", s)
+        """Merge ``kv`` into the state and rewrite it atomically (under the state lock)."""
+        with self._state_lock():
+            s = self.state()
+            s.update(kv)
+            save_json_atomic(self.root / "state.json", s)
         return s
 
     def is_done(self, key: str) -> bool:
@@ -107,10 +124,12 @@ class RunDir:
 
     def mark_done(self, key: str, **result: Any) -> None:
         """Mark stage ``key`` as done (with an optional JSON-safe result)."""
-        s = self.state()
-        done = dict(s.get("done", {}))
-        done[key] = result or True
-        self.update_state(done=done)
+        with self._state_lock():
+            s = self.state()
+            done = dict(s.get("done", {}))
+            done[key] = result or True
+            s["done"] = done
+            save_json_atomic(self.root / "state.json", s)
 
     def result(self, key: str) -> Any:
         """The result stored with :meth:`mark_done`, or None."""
