@@ -72,7 +72,7 @@ def test_fusion_swaps_behave(exp: Experiment) -> None:
         assert len(labels) == len(target)
         fused[name] = labels
     n_phantoms = len(target)
-    n = {k: sum(len(lab) for lab in v) for k, v in fused.items()}
+    n = {k: sum(len(lab.positive_boxes) for lab in v) for k, v in fused.items()}
     n_cars = sum(len(d) for d in dets) - n_phantoms
     # detector-only keeps the phantoms; the consistency fusion drops them (no 2D box: prob 0)
     assert n["wlst_detector_only"] == n_cars + n_phantoms
@@ -82,6 +82,43 @@ def test_fusion_swaps_behave(exp: Experiment) -> None:
     assert n["wlst"] <= n_cars
     # the released preset differs from the paper's (pre-filter, both-probs rule, hull bbox)
     assert exp.cfg.consistency_for(METHODS["wlst_released"]) != exp.cfg.consistency
+
+
+def test_unlabelled_2d_objects_are_ignored_not_background(exp: Experiment) -> None:
+    """WLST (default): an object whose 2D box yields an autolabeler box but no kept pseudo-label
+    becomes an ignore box; ``wlst_background`` leaves it background."""
+    dets, auts = _inputs(exp)
+    target = exp.target_train()
+    # the detector finds nothing and the autolabeler's confidences are below T: the
+    # consistency fusion keeps no box at all
+    none = [Detections(np.zeros((0, 7)), *(np.zeros(0, np.float32),) * 3) for _ in dets]
+    weak = [AutolabelResult(a.boxes, np.full(len(a), 0.3, np.float32), a.box2d_index, 0, np.zeros(0, np.int64))
+            for a in auts]
+    lab_ig, sets_ig = exp._fuse(METHODS["wlst"], target, none, weak)
+    lab_bg, sets_bg = exp._fuse(METHODS["wlst_background"], target, none, weak)
+    assert sum(len(x) for x in lab_bg) == 0
+    assert sum(len(x.positive_boxes) for x in lab_ig) == 0
+    for x, a in zip(lab_ig, weak):
+        np.testing.assert_allclose(x.ignored_boxes, a.boxes)
+        assert np.all(x.source == 1)
+    assert sum(len(b) for b in sets_ig["fused"]) == 0  # quality counts positives only
+    # confident autolabeler boxes: those kept (score x prob >= T) are foreground, the rest
+    # ignored; a kept box covers its object, so its autolabeler box is not added again
+    lab, _ = exp._fuse(METHODS["wlst"], target, none, auts)
+    n_pos, n_ig = sum(len(x.positive_boxes) for x in lab), sum(len(x.ignored_boxes) for x in lab)
+    assert n_pos > 0 and n_pos + n_ig == sum(len(a) for a in auts)
+    for x in lab:
+        if len(x.positive_boxes) and len(x.ignored_boxes):
+            assert iou_bev(x.ignored_boxes, x.positive_boxes).max() <= 0.1
+    # mixed: the autolabeler box of a kept car is not ignored, a free one is
+    from wlst.selftrain.framework import _ignore_unlabelled
+    from wlst.selftrain.store import FramePseudoLabels
+
+    kept = FramePseudoLabels.from_boxes(np.array([[10.0, 0.0, 0.8, 4.0, 1.7, 1.5, 0.0]]), [0.9])
+    al = np.array([[10.3, 0.1, 0.8, 4.2, 1.8, 1.5, 0.1], [20.0, 5.0, 0.8, 4.0, 1.7, 1.5, 0.0]])
+    out = _ignore_unlabelled(kept, al, np.array([0.5, 0.4], np.float32))
+    np.testing.assert_allclose(out.positive_boxes, kept.boxes)
+    np.testing.assert_allclose(out.ignored_boxes, al[1:])
 
 
 def test_quality_and_bev_figure(exp: Experiment) -> None:

@@ -142,7 +142,7 @@ QUICK = DemoProfile(
 
 #: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
 #: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
-#: source frames), the autolabeler at 256 points (3 segmentation + 5 box epochs), three
+#: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs), three
 #: self-training rounds of two epochs per method on 200 target frames, 100 target frames for
 #: evaluation.
 DEFAULT = DemoProfile(
@@ -151,7 +151,7 @@ DEFAULT = DemoProfile(
         data=_PLACEHOLDER,
         detector=DetectorChoice(),
         pretrain=DetectorSchedule(epochs=8, batch_size=2),
-        autolabeler=_autolabeler(256, 3, 5, 64),
+        autolabeler=_autolabeler(256, 4, 12, 64),
         selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=2, cda_epochs=(2, 4),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,

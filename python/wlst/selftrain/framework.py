@@ -63,7 +63,7 @@ from wlst.selftrain.methods import ExperimentConfig, MethodConfig
 from wlst.selftrain.names import display_name
 from wlst.selftrain.run_dir import RunDir
 from wlst.selftrain.st3d import memory_ensemble, triplet_partition
-from wlst.selftrain.store import FramePseudoLabels, PseudoLabelSet, PseudoLabelStore, export_kitti
+from wlst.selftrain.store import SOURCE_AUTOLABELER, FramePseudoLabels, PseudoLabelSet, PseudoLabelStore, export_kitti
 from wlst.train import distributed as D
 
 __all__ = ["Experiment", "MethodResult", "Subset", "display_name"]
@@ -647,10 +647,12 @@ class Experiment:
         results = strategy.fuse_batch(inputs)
         t = self.cfg.consistency_for(m).t_score
         labels = [r.to_pseudo_labels() for r in results]
+        if m.unlabelled_2d == "ignore":
+            labels = [_ignore_unlabelled(lab, a.boxes, a.scores) for lab, a in zip(labels, auts)]
         sets = {
             "detector": [d.boxes[d.scores >= t] for d in dets],
             "autolabeler": [a.boxes[a.scores >= t] for a in auts],
-            "fused": [lab.boxes for lab in labels],
+            "fused": [lab.positive_boxes for lab in labels],
         }
         return labels, sets
 
@@ -838,6 +840,30 @@ class Experiment:
         out = [plot_ap_over_epochs(recs, self.run.plots / "ap_over_epochs.png", title=self.task_name()),
                plot_pseudo_label_quality(recs, self.run.plots / "pseudo_label_quality.png", title=self.task_name())]
         return [p for p in out if p is not None]
+
+
+def _ignore_unlabelled(labels: FramePseudoLabels, aut_boxes: np.ndarray, aut_scores: np.ndarray,
+                       overlap: float = 0.1) -> FramePseudoLabels:
+    """``labels`` plus, as ignore boxes, the autolabeler boxes (one per 2D box) that overlap
+    no kept pseudo-label (BEV IoU <= ``overlap``): objects the 2D boxes say exist but the
+    fusion dropped are neither foreground nor background for the detector."""
+    from wlst import iou_bev
+
+    if len(aut_boxes) == 0:
+        return labels
+    kept = labels.positive_boxes
+    free = np.ones(len(aut_boxes), bool) if len(kept) == 0 else iou_bev(aut_boxes, kept).max(axis=1) <= overlap
+    if not free.any():
+        return labels
+    n = int(free.sum())
+    return FramePseudoLabels(
+        boxes=np.concatenate([labels.boxes, np.asarray(aut_boxes, np.float64)[free]]),
+        scores=np.concatenate([labels.scores, np.asarray(aut_scores, np.float32)[free]]),
+        probs=np.concatenate([labels.probs, np.ones(n, np.float32)]),
+        source=np.concatenate([labels.source, np.full(n, SOURCE_AUTOLABELER, np.int8)]),
+        ignore=np.concatenate([labels.ignore, np.ones(n, bool)]),
+        misses=np.concatenate([labels.misses, np.zeros(n, np.int16)]),
+    )
 
 
 def _ids(frames: Sequence[Frame]) -> tuple[str, ...]:

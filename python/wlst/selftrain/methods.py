@@ -84,6 +84,11 @@ class MethodConfig:
             (released code).
         own_min_score: confidence threshold of ``autolabeler_labels="own"``.
         update_every: pseudo-label update interval in epochs; None: the schedule's.
+        unlabelled_2d: WLST: what an object with a 2D box but no kept pseudo-label is for
+            the detector's re-training: ``"ignore"`` (default: its autolabeler box becomes an
+            ignore box, neither foreground nor background — the paper's Fig. 2(c): an object
+            exists in the frustum of a false negative) or ``"background"`` (everything not in
+            the fused set is background, the plain reading of training on L).
     """
 
     name: str
@@ -94,6 +99,7 @@ class MethodConfig:
     autolabeler_labels: Literal["fused", "own"] = "fused"
     own_min_score: float = 0.6
     update_every: int | None = None
+    unlabelled_2d: Literal["ignore", "background"] = "ignore"
 
 
 def _methods() -> dict[str, MethodConfig]:
@@ -107,6 +113,7 @@ def _methods() -> dict[str, MethodConfig]:
     }
     for fu in FUSIONS[1:]:
         out[f"wlst_{fu}"] = MethodConfig(f"wlst_{fu}", "ros", "wlst", fusion=fu)  # type: ignore[arg-type]
+    out["wlst_background"] = MethodConfig("wlst_background", "ros", "wlst", unlabelled_2d="background")
     out["wlst_released"] = MethodConfig("wlst_released", "ros", "wlst", fusion_preset="released",
                                         autolabeler_labels="own", update_every=10)
     return out

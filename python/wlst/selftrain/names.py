@@ -9,7 +9,8 @@ ALL_METHODS: tuple[str, ...] = ("source_only", "sn", "st3d", "st3d_sn", "wlst", 
 #: WLST's fusion strategies (the first is the paper's).
 FUSIONS: tuple[str, ...] = ("consistency", "nms", "bayesian", "clocs", "detector_only", "autolabeler_only")
 #: Every built-in method (:data:`wlst.selftrain.methods.METHODS` has their configs).
-METHOD_NAMES: tuple[str, ...] = ALL_METHODS + tuple(f"wlst_{f}" for f in FUSIONS[1:]) + ("wlst_released",)
+METHOD_NAMES: tuple[str, ...] = (ALL_METHODS + tuple(f"wlst_{f}" for f in FUSIONS[1:])
+                                 + ("wlst_background", "wlst_released"))
 #: The methods that produce pseudo-labels.
 SELFTRAIN_METHODS: tuple[str, ...] = tuple(m for m in METHOD_NAMES if m.startswith(("st3d", "wlst")))
 
@@ -25,6 +26,7 @@ _DISPLAY = {
     "wlst_clocs": "WLST (CLOCs3D fusion)",
     "wlst_detector_only": "WLST (detector only)",
     "wlst_autolabeler_only": "WLST (autolabeler only)",
+    "wlst_background": "WLST (unlabelled 2D = background)",
     "wlst_released": "WLST (released code)",
 }
 
