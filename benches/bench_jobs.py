@@ -8,8 +8,9 @@ on a 2-core CPU).
 Trains the demo's detector (``small`` two-stage PointPillars, batch 2) for ``--steps`` steps
 on ``DIR`` (a ``kitti_like`` simulation; 60 frames are simulated to a temp folder when not
 given) in three settings, in one run: one process with ``--cores`` threads, one process with
-1 thread, and ``--cores`` one-thread processes at once. Prints one JSON line: wall seconds
-of each and the throughput ratio (work of the concurrent processes / time) over the
+1 thread, and ``--cores`` one-thread processes at once (started together after their
+imports). Prints one JSON line: training seconds of each (the slowest of the concurrent
+ones) and the throughput ratio (work of the concurrent processes / time) over the
 multi-threaded process.
 """
 
@@ -21,7 +22,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 CHILD = r"""
@@ -37,6 +37,8 @@ frames = Subset(KittiDataset(root, split="train"), 2 * steps)
 torch.manual_seed(0)
 model = DetectorChoice().build()
 cfg = DetectorSchedule(epochs=1, batch_size=2, num_threads=threads).train_config(None, seed=0, progress=False)
+print("ready", flush=True)
+sys.stdin.readline()  # start together with the other processes
 t0 = time.perf_counter()
 train_detector(model, frames, None, cfg, out_dir=out, resume=False)
 print(time.perf_counter() - t0)
@@ -44,18 +46,29 @@ print(time.perf_counter() - t0)
 
 
 def _run(root: Path, steps: int, threads: int, n: int, tmp: Path) -> float:
-    """Wall seconds of ``n`` concurrent training processes of ``threads`` threads."""
+    """Training seconds of ``n`` concurrent processes of ``threads`` threads (started
+    together once every one has imported and built its model; the slowest one's time)."""
     t = str(threads)
     env = dict(os.environ, OMP_NUM_THREADS=t, MKL_NUM_THREADS=t, WLST_NUM_THREADS=t)
-    t0 = time.perf_counter()
     procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(root), str(steps), str(threads),
-                               str(tmp / f"ck_{threads}_{n}_{i}")], env=env, stdout=subprocess.PIPE)
+                               str(tmp / f"ck_{threads}_{n}_{i}")], env=env, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
              for i in range(n)]
     for p in procs:
-        p.wait()
+        assert p.stdout is not None
+        if p.stdout.readline().strip() != "ready":
+            raise SystemExit("training process failed before it started")
+    for p in procs:
+        assert p.stdin is not None
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    times = []
+    for p in procs:
+        out, _ = p.communicate()
         if p.returncode != 0:
             raise SystemExit(f"training process failed (exit {p.returncode})")
-    return time.perf_counter() - t0
+        times.append(float(out.strip().splitlines()[-1]))
+    return max(times)
 
 
 def main() -> None:

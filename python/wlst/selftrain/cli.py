@@ -11,8 +11,12 @@ directory (``--resume``), or from a demo profile (``--profile``, default ``quick
 datasets given by ``--source`` / ``--target``; ``--set key=value`` overrides any field
 (``--set selftrain.epochs=10 --set detector.arch=centerpillars``).
 
+Independent stages (pre-trainings, the oracle, methods whose pre-training is done) run side by
+side in ``--jobs`` worker processes (default 2 x 1 thread on a CPU with >= 2 cores;
+:mod:`wlst.selftrain.parallel`); results do not depend on ``--jobs`` at a fixed thread count.
+
 Under ``torchrun --nproc-per-node N -m wlst selftrain ...`` detector training runs DDP and
-pseudo-labelling is sharded over the ranks; rank 0 prints and writes.
+pseudo-labelling is sharded over the ranks; rank 0 prints and writes (``--jobs`` is 1 there).
 """
 
 from __future__ import annotations
