@@ -36,7 +36,6 @@ import torch.nn.functional as F
 from torch import nn
 
 from wlst import _core
-from wlst.boxes import wrap_angle
 from wlst.models.detector.api import DetectionTarget, Detections, DetectorBatch
 from wlst.models.detector.config import AnchorHeadConfig, PointPillarsConfig
 from wlst.models.detector.losses import (
@@ -48,7 +47,7 @@ from wlst.models.detector.losses import (
     sin_difference,
 )
 from wlst.models.detector.pillars import BEVBackbone, PillarEncoder, _init_bias
-from wlst.models.detector.postprocess import nms_bev, postprocess
+from wlst.models.detector.postprocess import boxes_to_numpy, nms_bev, postprocess
 from wlst.models.detector.refine import RefineHead, frame_seed, jitter_boxes, refine_detections, refine_losses
 
 __all__ = ["AnchorAssignment", "AnchorHead", "PointPillars", "assign_anchors", "split_targets_by_range"]
@@ -253,24 +252,28 @@ class PointPillars(nn.Module):
             out.update({k: v.detach() for k, v in rl.items()})
         return {"loss": total, **out}
 
+    def _decode(self, box: torch.Tensor, dir_logits: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
+        """(K, 7) boxes of ``anchors`` with their regressed residuals ``box`` (K, 7), the
+        heading's direction taken from the direction classifier's (K, bins) logits."""
+        hc = self.cfg.head
+        dec = decode_residual(box, anchors)
+        dec[:, 6] = apply_direction(dec[:, 6], dir_logits.argmax(-1), hc.dir_offset, hc.num_dir_bins)
+        return dec
+
     def _train_rois(self, batch: DetectorBatch, targets: list[DetectionTarget], cls: torch.Tensor,
                     box: torch.Tensor, d: torch.Tensor, anchors: torch.Tensor) -> list[npt.NDArray[np.float64]]:
         """Per frame the second stage's (M_i, 7) training ROIs: the first stage's detached best
         boxes (top ``train_pre_nms`` anchors by classification, NMS at ``train_nms_iou``, at most
         ``train_rois`` kept) plus ``gt_copies`` jittered copies of every target box."""
         assert self.refine_head is not None
-        rc, hc = self.refine_head.cfg, self.cfg.head
+        rc = self.refine_head.cfg
         out = []
         for b, t in enumerate(targets):
             parts = []
             if rc.train_rois:
                 with torch.no_grad():
                     top = torch.topk(cls[b].detach(), min(rc.train_pre_nms, cls.shape[1])).indices
-                    dec = decode_residual(box[b, top].detach(), anchors[top])
-                    dec[:, 6] = apply_direction(dec[:, 6], d[b, top].argmax(-1), hc.dir_offset, hc.num_dir_bins)
-                    bb = dec.double().cpu().numpy()
-                    bb[:, 3:6] = np.maximum(bb[:, 3:6], 1e-3)
-                    bb[:, 6] = wrap_angle(bb[:, 6])
+                    bb = boxes_to_numpy(self._decode(box[b, top].detach(), d[b, top], anchors[top]))
                     score = torch.sigmoid(cls[b, top]).float().cpu().numpy()
                 parts.append(bb[nms_bev(bb, score, rc.train_nms_iou, rc.train_rois)])
             if rc.gt_copies and len(t.boxes):
@@ -293,14 +296,11 @@ class PointPillars(nn.Module):
     def predict_rois(self, batch: DetectorBatch) -> list[Detections]:
         """The first stage's detections (score threshold, top-k, rotated NMS): the final
         detections of the single-stage detector, the ROIs of the second stage."""
-        hc = self.cfg.head
         cls, box, d, iou, anchors = self._raw(batch)
         out = []
         for b in range(len(batch)):
             prob = torch.sigmoid(cls[b])
             keep = torch.nonzero(prob >= self.cfg.post.score_thresh).squeeze(1)
-            dec = decode_residual(box[b, keep], anchors[keep])
-            dir_label = d[b, keep].argmax(-1)
-            dec[:, 6] = apply_direction(dec[:, 6], dir_label, hc.dir_offset, hc.num_dir_bins)
+            dec = self._decode(box[b, keep], d[b, keep], anchors[keep])
             out.append(postprocess(dec, prob[keep], torch.sigmoid(iou[b, keep]), self.cfg.post))
         return out

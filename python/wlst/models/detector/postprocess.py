@@ -17,7 +17,7 @@ from wlst.boxes import wrap_angle
 from wlst.models.detector.api import Detections
 from wlst.models.detector.config import PostProcessConfig
 
-__all__ = ["combine_scores", "nms_bev", "postprocess"]
+__all__ = ["boxes_to_numpy", "combine_scores", "nms_bev", "postprocess"]
 
 
 def combine_scores(cls_prob: torch.Tensor, iou_prob: torch.Tensor, weight: float) -> torch.Tensor:
@@ -38,6 +38,15 @@ def nms_bev(boxes: npt.NDArray[np.float64], scores: npt.NDArray[np.float32], iou
     return np.asarray(_core.nms_bev(boxes, scores, iou_threshold, post_max=max_keep), np.int64)
 
 
+def boxes_to_numpy(boxes: torch.Tensor) -> npt.NDArray[np.float64]:
+    """(K, 7) decoded boxes as float64 numpy with sizes >= 1 mm and headings in [-pi, pi)
+    (what the geometry kernels accept)."""
+    b = boxes.detach().double().cpu().numpy()
+    b[:, 3:6] = np.maximum(b[:, 3:6], 1e-3)
+    b[:, 6] = wrap_angle(b[:, 6])
+    return b
+
+
 def postprocess(boxes: torch.Tensor, cls_prob: torch.Tensor, iou_prob: torch.Tensor,
                 cfg: PostProcessConfig) -> Detections:
     """One frame's decoded candidates -> :class:`Detections`.
@@ -55,9 +64,7 @@ def postprocess(boxes: torch.Tensor, cls_prob: torch.Tensor, iou_prob: torch.Ten
         if len(score) > cfg.pre_nms_top_k:
             top = torch.topk(score, cfg.pre_nms_top_k).indices
             boxes, cls_prob, iou_prob, score = boxes[top], cls_prob[top], iou_prob[top], score[top]
-        b = boxes.detach().double().cpu().numpy()
-        b[:, 3:6] = np.maximum(b[:, 3:6], 1e-3)
-        b[:, 6] = wrap_angle(b[:, 6])
+        b = boxes_to_numpy(boxes)
         s = score.float().cpu().numpy()
         k = nms_bev(b, s, cfg.nms_iou, cfg.max_detections)
         return Detections(b[k], s[k], iou_prob.float().cpu().numpy()[k], cls_prob.float().cpu().numpy()[k])
