@@ -50,14 +50,16 @@ class Unit:
         deps: keys of the units that must be done first.
         cost: estimated work (frame passes of training, scaled by measured relative costs);
             used only to order the ready units.
-        train_keys: prefixes of the ``metrics.jsonl`` training records the unit writes, with
-            how many it writes in all (the progress bar counts them).
+        train_prefix / train_records: the key prefix of the ``metrics.jsonl`` training
+            records the unit writes, and how many it writes in all (the progress bar counts
+            them).
     """
 
     key: str
     deps: tuple[str, ...]
     cost: float
-    train_keys: tuple[tuple[str, int], ...] = ()
+    train_prefix: str = ""
+    train_records: int = 0
 
 
 def _cpus() -> int:
@@ -98,45 +100,33 @@ def plan_units(exp: "Experiment") -> list[Unit]:
     cfg = exp.cfg
     n_src, n_tgt, n_val = len(exp.source_train()), len(exp.target_train()), len(exp.target_val())
     sched, al = cfg.selftrain, cfg.autolabeler.train
-    methods = [cfg.method(n) for n in cfg.methods]
-    need: set[str] = set()
-    for m in methods:
-        if m.selftrain != "oracle":
-            need.add(m.init)
-        if m.selftrain == "wlst":
-            need.add("autolabeler")
-        if m.fusion == "clocs" and m.selftrain == "wlst":
-            need.add("ros")
-    units: list[Unit] = []
-    for kind in ("ros", "sn"):
-        if kind in need:
-            units.append(Unit(f"pretrain/{kind}", (), cfg.pretrain.epochs * n_src + 0.2 * n_val,
-                              ((f"train/pretrain/{kind}/epoch", cfg.pretrain.epochs),)))
-    if "autolabeler" in need:
-        units.append(Unit("pretrain/autolabeler", (), 0.5 * (al.seg_epochs + al.box_epochs) * n_src,
-                          (("train/pretrain/autolabeler/", al.seg_epochs + al.box_epochs),)))
-    for m in methods:
+    methods: list[Unit] = []
+    for m in (cfg.method(n) for n in cfg.methods):
         key = f"method/{m.name}"
         if m.selftrain == "none":
-            units.append(Unit(key, (f"pretrain/{m.init}",), 0.2 * n_val))
+            methods.append(Unit(key, (f"pretrain/{m.init}",), 0.2 * n_val))
         elif m.selftrain == "oracle":
-            units.append(Unit(key, (), cfg.pretrain.epochs * n_tgt + 0.2 * n_val,
-                              ((f"train/train/{m.name}/epoch", cfg.pretrain.epochs),)))
+            methods.append(Unit(key, (), cfg.pretrain.epochs * n_tgt + 0.2 * n_val,
+                                f"train/train/{m.name}/epoch", cfg.pretrain.epochs))
         else:
-            deps = [f"pretrain/{m.init}"]
-            rounds = sched.rounds_for(m.update_every or sched.update_every)
-            train_keys: list[tuple[str, int]] = [(f"train/{m.name}/round", sched.epochs)]
-            per = 1.1
+            rounds = sched.rounds_for(m.update_every)
+            deps, per, records = [f"pretrain/{m.init}"], 1.1, sched.epochs
             if m.selftrain == "wlst":
                 deps.append("pretrain/autolabeler")
-                if m.fusion == "clocs" and "pretrain/ros" not in deps:
+                if m.fusion == "clocs" and m.init != "ros":  # CLOCs3D learns from the ROS detector
                     deps.append("pretrain/ros")
                 per = 1.6
-                train_keys = [(f"train/{m.name}/round", sched.epochs + rounds * (
-                    sched.autolabeler_seg_epochs + sched.autolabeler_box_epochs))]
-            units.append(Unit(key, tuple(deps), per * sched.epochs * n_tgt + 0.2 * n_val * rounds,
-                              tuple(train_keys)))
-    return units
+                records += rounds * (sched.autolabeler_seg_epochs + sched.autolabeler_box_epochs)
+            methods.append(Unit(key, tuple(deps), per * sched.epochs * n_tgt + 0.2 * n_val * rounds,
+                                f"train/{m.name}/round", records))
+    need = {d for u in methods for d in u.deps}
+    pre = [Unit(f"pretrain/{kind}", (), cfg.pretrain.epochs * n_src + 0.2 * n_val,
+                f"train/pretrain/{kind}/epoch", cfg.pretrain.epochs)
+           for kind in ("ros", "sn") if f"pretrain/{kind}" in need]
+    if "pretrain/autolabeler" in need:
+        pre.append(Unit("pretrain/autolabeler", (), 0.5 * (al.seg_epochs + al.box_epochs) * n_src,
+                        "train/pretrain/autolabeler/", al.seg_epochs + al.box_epochs))
+    return pre + methods
 
 
 def _priorities(units: Sequence[Unit]) -> dict[str, float]:
@@ -238,13 +228,14 @@ def run_units(exp: "Experiment", jobs: int, threads: int | None = None, progress
     threads = threads or threads_per_job(jobs)
     units = plan_units(exp)
     prio = _priorities(units)
-    total = sum(n for u in units for _, n in u.train_keys)
+    total = sum(u.train_records for u in units)
     log(f"[jobs] {len(units)} stages on {jobs} worker processes x {threads} thread(s): "
         + ", ".join(u.key.split("/", 1)[1] for u in units))
 
     def epochs_done() -> int:
         keys = exp.run.logged_keys()
-        return sum(min(n, sum(1 for k in keys if k.startswith(p))) for u in units for p, n in u.train_keys)
+        return sum(min(u.train_records, sum(1 for k in keys if k.startswith(u.train_prefix)))
+                   for u in units if u.train_records)
 
     done: set[str] = set()
     pending = list(units)
