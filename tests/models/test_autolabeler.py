@@ -24,6 +24,7 @@ from wlst.models.autolabeler import (
 )
 from wlst.models.autolabeler.coder import BoxCoder
 from wlst.models.autolabeler.frustum import FrustumSet, frame_rng, points_in_box, ray_angles, scale_object, to_lidar
+from wlst.models.autolabeler import nets
 from wlst.models.autolabeler.nets import FCBN, AutolabelerNet, plain_segment
 from wlst.models.autolabeler.synthetic import synthetic_camera, synthetic_frame, synthetic_frames
 
@@ -310,6 +311,22 @@ def test_folded_inference_equals_plain_network() -> None:
     with net.frozen():
         assert not net.training
     assert net.training  # frozen() restores the mode
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_linear_relu_fused_and_fallback_agree(dtype: torch.dtype, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The oneDNN fused path (where this CPU builds it) and the addmm fallback compute one function."""
+    g = torch.Generator().manual_seed(0)
+    x, w, b = (torch.randn(*s, generator=g).to(dtype) for s in ((37, 9), (16, 9), (16,)))
+    ref = torch.relu(x.double() @ w.double().T + b.double())
+    tol = 1e-5 if dtype == torch.float32 else 0.05
+    with torch.no_grad():
+        used = nets.linear_relu(x, w, b)  # fused if the probe passed, else the fallback
+        monkeypatch.setitem(nets._FUSED_OK, dtype, False)
+        fallback = nets.linear_relu(x, w, b)
+    assert used.dtype == fallback.dtype == dtype
+    for y in (used, fallback):
+        assert (y.double() - ref).abs().max() <= tol * (1 + ref.abs().max())
 
 
 def test_duplicates_do_not_change_inference(frames: list[Frame]) -> None:

@@ -49,10 +49,32 @@ def _has_fused_linear() -> bool:
 #: skips addmm's bias broadcast copy and the separate ReLU pass over large activations.
 _FUSED_LINEAR = _has_fused_linear()
 
+#: Per dtype: whether oneDNN can build the fused primitive on this CPU. bfloat16 needs
+#: AVX512-BF16 / AMX on some oneDNN builds (an AVX2-only CPU raises "could not create a
+#: primitive descriptor"), so each dtype is probed once, on first use, and falls back to
+#: ``addmm`` + ReLU where the probe fails.
+_FUSED_OK: dict[torch.dtype, bool] = {}
+
+
+def _fused_linear_ok(dtype: torch.dtype) -> bool:
+    ok = _FUSED_OK.get(dtype)
+    if ok is None:
+        ok = _FUSED_LINEAR
+        if ok:
+            x = torch.ones(2, 3, dtype=dtype)
+            w, b = torch.ones(4, 3, dtype=dtype), torch.zeros(4, dtype=dtype)
+            try:
+                y = torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [], "")
+                ok = bool(torch.allclose(y.float(), torch.full((2, 4), 3.0)))
+            except RuntimeError:
+                ok = False
+        _FUSED_OK[dtype] = ok
+    return ok
+
 
 def linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``relu(x @ w.T + b)`` for inference: ``x`` (M, C_in), ``w`` (C_out, C_in), ``b`` (C_out,)."""
-    if _FUSED_LINEAR and x.device.type == "cpu" and not torch.is_grad_enabled():
+    if x.device.type == "cpu" and not torch.is_grad_enabled() and _fused_linear_ok(x.dtype):
         return torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [], "")
     return torch.relu_(torch.addmm(b, x, w.t()))
 
