@@ -3,6 +3,7 @@ uninterrupted one, and 2-process DDP (gloo, torchrun) ends with identical weight
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -27,7 +28,7 @@ from wlst.models.detector import (
     train_detector,
 )
 from wlst.data.augment import Compose, ObjectScaling, RandomFlip, WorldRotation, WorldScaling
-from wlst.models.detector.train import IGNORE_NAME, augmented_sample
+from wlst.models.detector.train import IGNORE_NAME, _sample, augmented_sample
 from wlst.train.checkpoint import load_checkpoint
 
 HERE = Path(__file__).resolve().parent
@@ -119,6 +120,40 @@ def test_augmented_sample_keeps_targets_and_ignores_with_their_points():
     _, t3 = augmented_sample(g, None, None, np.random.default_rng(0))
     np.testing.assert_array_equal(t3.boxes, f.boxes3d[[0, 2]])
     np.testing.assert_array_equal(t3.ignore_boxes, f.boxes3d[[1]])
+
+
+def test_empty_samples_are_redrawn_from_frames_with_boxes():
+    """skip_empty (OpenPCDet's re-draw): an empty target is replaced by a frame with boxes;
+    without it, or when no frame has a box, the empty sample is used as it is."""
+    frames = synth_frames(4)
+    full = targets_from_frame(frames[2])
+    assert len(full.boxes) > 0
+    targets = [DetectionTarget(), DetectionTarget(), full, DetectionTarget(ignore_boxes=frames[3].boxes3d[:1])]
+    cand = np.flatnonzero([len(t.boxes) + len(t.ignore_boxes) > 0 for t in targets])
+    on = DetectorTrainConfig(augment=None, progress=False)
+    off = DetectorTrainConfig(augment=None, progress=False, skip_empty=False)
+    for epoch in range(3):
+        for i in (0, 1):
+            f, t = _sample(frames, targets, i, epoch, on, cand)
+            assert len(t.boxes) + len(t.ignore_boxes) > 0
+            assert f.frame_id in (frames[2].frame_id, frames[3].frame_id)
+            f2, t2 = _sample(frames, targets, i, epoch, on, cand)  # seeded: the same draw
+            assert f2.frame_id == f.frame_id
+            f, t = _sample(frames, targets, i, epoch, off, cand)
+            assert f.frame_id == frames[i].frame_id and len(t.boxes) == len(t.ignore_boxes) == 0
+    # a frame with only ignored boxes is kept (ST3D's ignored pseudo-labels), as OpenPCDet does
+    f, _ = _sample(frames, targets, 3, 0, on, cand)
+    assert f.frame_id == frames[3].frame_id
+    # nothing to draw from: the sample stays empty (no endless loop)
+    empty = [DetectionTarget()] * 4
+    f, t = _sample(frames, empty, 1, 0, on, np.zeros(0, np.int64))
+    assert f.frame_id == frames[1].frame_id and len(t.boxes) == 0
+    # targets from the frames' own labels: an unlabelled frame is re-drawn among all frames
+    bare = [dataclasses.replace(frames[0], boxes3d=np.zeros((0, 7)), names=np.zeros(0, "<U16"),
+                                difficulty=np.zeros(0, np.int32), box2d_to_box3d=np.full(len(frames[0].boxes2d), -1, np.int32)),
+            *frames[1:]]
+    f, t = _sample(bare, None, 0, 0, on, None)
+    assert f.frame_id != frames[0].frame_id and len(t.boxes) > 0
 
 
 def test_default_augmentation_steps():

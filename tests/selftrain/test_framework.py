@@ -305,3 +305,26 @@ def test_variant_runs_end_to_end(tiny_root: Path, tmp_path: Path, method: str) -
     assert set(res["pseudo_labels"]) == {"detector", "autolabeler", "fused"}
     if method == "wlst_clocs":
         assert (tmp_path / "run" / "checkpoints" / "clocs3d.safetensors").exists()
+
+
+@pytest.mark.parametrize("method", ["st3d", "wlst"])
+def test_round_without_pseudo_labels_keeps_the_detector(tiny_root: Path, tmp_path: Path, method: str) -> None:
+    """A round whose pseudo-label set has no positive box does not train on pure background:
+    the detector keeps its weights (and the next stages still find the round's checkpoint)."""
+    from safetensors.numpy import load_file
+
+    from wlst.config import apply_overrides
+
+    cfg = apply_overrides(tiny_config(tiny_root, (method,)), ["detector.pointpillars.post.score_thresh=2.0"])
+    logs: list[str] = []
+    exp = Experiment(cfg, tmp_path / "run", progress=False, log=logs.append)
+    res = exp.run_all()
+    assert res["methods"][method]["ap_3d"] == 0.0  # nothing passes the score threshold
+    assert any("no positive pseudo-label on any target frame" in s for s in logs)
+    ck = tmp_path / "run" / "checkpoints"
+    pre = load_file(str(exp.pretrained_detector("ros")))
+    rounds = sorted((ck / method).glob("round_*/last.safetensors"))
+    assert rounds
+    for p in rounds:
+        got = load_file(str(p))
+        assert set(got) == set(pre) and all(np.array_equal(got[k], pre[k]) for k in pre)

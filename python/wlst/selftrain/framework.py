@@ -549,6 +549,15 @@ class Experiment:
             def detector_stage(r: int = r, det_ck: Path = det_ck, epoch0: int = epoch0, epochs: int = epochs,
                                det_out: Path = det_out, plset: PseudoLabelSet = plset) -> dict[str, Any]:
                 stage = f"{name}/round{r}"
+                if not any(len(lab.positive_boxes) for _, lab in plset):
+                    # no foreground anywhere (at most ignored boxes): training on that only
+                    # unlearns the class, so the detector keeps its weights this round
+                    self._log(f"[{name}] round {r + 1}/{rounds}: no positive pseudo-label on any target frame; "
+                              "the detector keeps its weights this round")
+                    from wlst.atomic import atomic_write_bytes
+
+                    atomic_write_bytes(det_out / "last.safetensors", det_ck.read_bytes())
+                    return {"seconds": 0.0, "skipped": True}
                 model = self.load_detector(det_ck)
                 model.train()
                 targets = [DetectionTarget(lab.positive_boxes, lab.ignored_boxes) for _, lab in plset]

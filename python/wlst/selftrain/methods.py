@@ -233,6 +233,9 @@ class DetectorSchedule:
         bf16: bfloat16 autocast of training and inference; None (default): when it is fast
             here (:func:`bf16_is_fast`: a CUDA device, or a CPU with AVX512-BF16 / AMX).
         num_threads: ``torch.set_num_threads`` while training (None: leave as is).
+        skip_empty: re-draw training samples without any box, as OpenPCDet does
+            (:attr:`~wlst.models.detector.train.DetectorTrainConfig.skip_empty`); in
+            self-training these are the frames the pseudo-labeller left empty.
     """
 
     epochs: int = 20
@@ -245,6 +248,7 @@ class DetectorSchedule:
     world_scaling: tuple[float, float] = (0.95, 1.05)
     bf16: bool | None = None
     num_threads: int | None = None
+    skip_empty: bool = True
 
     def __post_init__(self) -> None:
         if self.epochs < 0 or self.batch_size < 1 or self.lr <= 0 or self.grad_clip <= 0:
@@ -263,7 +267,8 @@ class DetectorSchedule:
         return DetectorTrainConfig(
             epochs=self.epochs if epochs is None else epochs, batch_size=batch_size or self.batch_size,
             lr=lr or self.lr, weight_decay=self.weight_decay, grad_clip=self.grad_clip, seed=seed,
-            num_threads=self.num_threads, augment=augment, bf16=self.use_bf16(), progress=progress)
+            num_threads=self.num_threads, augment=augment, bf16=self.use_bf16(), skip_empty=self.skip_empty,
+            progress=progress)
 
     def use_bf16(self) -> bool:
         """``bf16`` resolved for this machine."""

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 from tqdm import tqdm
@@ -111,6 +112,13 @@ class DetectorTrainConfig:
             are derived from frame labels (``targets=None``).
         bf16: run the network under ``torch.autocast`` in bfloat16 (about 1.5-2x faster on
             CPUs with AVX512-BF16 / AMX, and on GPUs); losses and box decoding stay float32.
+        skip_empty: a sample whose target holds no box (neither to detect nor ignored) after
+            augmentation is replaced by another frame's, drawn from the frames whose target
+            has boxes (OpenPCDet's ``DatasetTemplate`` re-draws such samples, and so do ST3D
+            and WLST built on it). Without it a self-training round trains every frame the
+            pseudo-labeller left empty as pure background, which drives a weak detector's
+            confidence down and its pseudo-labels to nothing in the next round. Where no
+            frame has a box at all, samples are used as they are.
         keep_epoch_checkpoints: also keep ``epoch_XXX.safetensors`` per epoch.
         progress: tqdm progress bars (rank 0).
     """
@@ -130,6 +138,7 @@ class DetectorTrainConfig:
     class_name: str = DEFAULT_CLASS
     ignore_names: tuple[str, ...] = ("Van",)
     bf16: bool = False
+    skip_empty: bool = True
     keep_epoch_checkpoints: bool = False
     progress: bool = True
 
@@ -180,12 +189,30 @@ def augmented_sample(frame: Frame, target: DetectionTarget | None, augment: Augm
     return frame, tgt
 
 
+#: Re-draws of an empty sample before it is used as it is (``skip_empty``).
+MAX_REDRAWS = 20
+
+
+def _has_boxes(t: DetectionTarget) -> bool:
+    return len(t.boxes) + len(t.ignore_boxes) > 0
+
+
 def _sample(data: Sequence[Frame], targets: Sequence[DetectionTarget] | None, i: int, epoch: int,
-            cfg: DetectorTrainConfig) -> tuple[Frame, DetectionTarget]:
+            cfg: DetectorTrainConfig, candidates: npt.NDArray[np.int64] | None = None) -> tuple[Frame, DetectionTarget]:
+    """Sample ``i`` of ``epoch``; with ``cfg.skip_empty``, an empty one is re-drawn (seeded by
+    ``(seed, epoch, i)``) from ``candidates`` (None: every frame; empty: no re-draw)."""
     aug = cfg.augment.at_epoch(epoch) if isinstance(cfg.augment, Curriculum) else cfg.augment
     rng = np.random.default_rng([cfg.seed, epoch, i])
-    return augmented_sample(data[i], targets[i] if targets is not None else None, aug, rng,
-                            cfg.class_name, cfg.ignore_names)
+    frame, tgt = augmented_sample(data[i], targets[i] if targets is not None else None, aug, rng,
+                                  cfg.class_name, cfg.ignore_names)
+    n = len(data) if candidates is None else len(candidates)
+    tries = 0
+    while cfg.skip_empty and not _has_boxes(tgt) and n > 0 and tries < MAX_REDRAWS:
+        j = int(rng.integers(n)) if candidates is None else int(candidates[rng.integers(n)])
+        frame, tgt = augmented_sample(data[j], targets[j] if targets is not None else None, aug, rng,
+                                      cfg.class_name, cfg.ignore_names)
+        tries += 1
+    return frame, tgt
 
 
 def _resolved(model: nn.Module, cfg: DetectorTrainConfig) -> dict[str, Any]:
@@ -272,6 +299,8 @@ def train_detector(
     if out is not None and info.is_main:
         atomic_write_json(out / CONFIG_NAME, resolved)
 
+    # frames whose (explicit) target has boxes: where empty samples are re-drawn from
+    candidates = None if targets is None else np.flatnonzero([_has_boxes(t) for t in targets]).astype(np.int64)
     t_start = time.perf_counter()
     frames_seen = 0
     net.train()
@@ -284,7 +313,7 @@ def train_detector(
                    disable=not (cfg.progress and info.is_main), leave=False)
         for step in bar:
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
-            samples = [_sample(frames_or_dataset, targets, i, epoch, cfg) for i in idx]
+            samples = [_sample(frames_or_dataset, targets, i, epoch, cfg, candidates) for i in idx]
             batch = make_batch([s[0] for s in samples], [s[1] for s in samples])
             with torch.autocast(info.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 losses = net(batch)
