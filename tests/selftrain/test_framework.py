@@ -328,3 +328,27 @@ def test_round_without_pseudo_labels_keeps_the_detector(tiny_root: Path, tmp_pat
     for p in rounds:
         got = load_file(str(p))
         assert set(got) == set(pre) and all(np.array_equal(got[k], pre[k]) for k in pre)
+
+
+def test_kitti_target_keeps_only_points_in_the_camera_view(tiny_root: Path, tmp_path: Path) -> None:
+    """fov_points_only (default): the KITTI-format target's frames hold the points that project
+    into the image only (its labels and 2D boxes cover no other object); off: the whole scan."""
+    def inside(f: Frame) -> np.ndarray:  # independent projection: depth > 0 and inside the image
+        h = f.points[:, :3].astype(np.float64) @ f.cameras[0].lidar_to_image[:, :3].T + f.cameras[0].lidar_to_image[:, 3]
+        w, hh = f.cameras[0].image_size
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = h[:, 0] / h[:, 2], h[:, 1] / h[:, 2]
+        return (h[:, 2] > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < hh)
+
+    on = Experiment(tiny_config(tiny_root, ()), tmp_path / "on", progress=False, log=lambda s: None)
+    cfg = tiny_config(tiny_root, ())
+    off = Experiment(replace(cfg, data=replace(cfg.data, fov_points_only=False)), tmp_path / "off",
+                     progress=False, log=lambda s: None)
+    for get in ("target_train", "target_train_gt", "target_val"):
+        a, b = getattr(on, get)()[0], getattr(off, get)()[0]
+        assert a.frame_id == b.frame_id
+        m = inside(b)
+        assert 0 < m.sum() < 0.5 * len(b.points)  # the simulated scan is 360 degrees
+        np.testing.assert_array_equal(a.points, b.points[m])
+    # the source (Waymo-format, labelled all around) keeps its whole scan
+    assert len(on.source_train()[0].points) == len(off.source_train()[0].points)

@@ -238,10 +238,11 @@ class Experiment:
     def _reader(self, root: str, fmt: str, split: str, weak: bool) -> Sequence[Frame]:
         from wlst.data import KittiDataset, WaymoKittiDataset
 
-        key = f"reader:{root}:{fmt}:{split}:{weak}"
+        fov = self.cfg.data.fov_points_only
+        key = f"reader:{root}:{fmt}:{split}:{weak}:{fov}"
         if key not in self._cache:
             if fmt == "kitti":
-                self._cache[key] = KittiDataset(root, split=split, weak=weak)
+                self._cache[key] = KittiDataset(root, split=split, weak=weak, fov_only=fov)
             elif fmt == "waymo":
                 self._cache[key] = WaymoKittiDataset(root, split=split, weak=weak)
             else:

@@ -203,6 +203,13 @@ class DataConfig:
         source_split / train_split / val_split: ``ImageSets`` names of the source training
             frames and of the target's training (weakly-labelled) and evaluation frames.
         max_source_frames / max_target_frames / max_val_frames: cap the frames used (0: all).
+        fov_points_only: KITTI-format domains keep only the points inside the camera's field
+            of view (OpenPCDet's ``FOV_POINTS_ONLY``, on in the KITTI configs ST3D and WLST
+            train with). KITTI labels, and its 2D boxes, cover only objects in the image: with
+            the whole scan, every car behind or beside the camera (three quarters of the
+            points of the simulated ``kitti_like`` scans) is trained as background by the
+            oracle and by WLST, whose pseudo-labels need a 2D box. Waymo-format domains keep
+            their whole scan (their labels cover it).
     """
 
     source_root: str
@@ -216,6 +223,7 @@ class DataConfig:
     max_source_frames: int = 0
     max_target_frames: int = 0
     max_val_frames: int = 0
+    fov_points_only: bool = True
 
 
 @dataclass(frozen=True)
