@@ -209,7 +209,9 @@ class DataConfig:
             the whole scan, every car behind or beside the camera (three quarters of the
             points of the simulated ``kitti_like`` scans) is trained as background by the
             oracle and by WLST, whose pseudo-labels need a 2D box. Waymo-format domains keep
-            their whole scan (their labels cover it).
+            their whole scan (their labels cover it). Measured on the default demo (README):
+            with the crop the oracle is 5.2 AP_3D lower (cars at the image edge keep part of
+            their points) and WLST 3.3 higher; the target stages run 40-50 % faster.
     """
 
     source_root: str
