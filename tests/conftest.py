@@ -3,12 +3,34 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("WLST_SHARED", REPO.parent / "shared"))
+
+
+def _find_shared() -> Path:
+    """``$WLST_SHARED``, else ``../shared`` beside this checkout, else beside the local
+    checkout it was cloned from (a fresh ``git clone /path/to/repo`` elsewhere)."""
+    if "WLST_SHARED" in os.environ:
+        return Path(os.environ["WLST_SHARED"])
+    here = REPO.parent / "shared"
+    if here.is_dir():
+        return here
+    try:
+        url = subprocess.run(["git", "-C", str(REPO), "remote", "get-url", "origin"],
+                             capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        url = ""
+    origin = Path(url) if url and "://" not in url and ":" not in url.split("/")[0] else None
+    if origin is not None and (origin.parent / "shared").is_dir():
+        return origin.parent / "shared"
+    return here
+
+
+SHARED = _find_shared()
 DATA = SHARED / "data"
 
 
