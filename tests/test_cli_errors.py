@@ -152,6 +152,9 @@ CASES: list[tuple[list[str], str]] = [
     # execution arguments and method lists
     (["compare", *G, "--jobs", "0"], "--jobs"),
     (["compare", *G, "--threads", "0"], "--threads"),
+    (["compare", *G, "--device", "tpu"], "--device"),
+    (["compare", *G, "--device", "cuda:99"], "--device=cuda:99"),
+    (["demo", "--tiny", "--out", "{out}", "--device", "cuda:x"], "--device"),
     (["compare", *G, "--methods", ","], "--methods"),
     (["compare", *G, "--methods", "source_only,bogus"], "bogus"),
     (["pretrain", *G, "--what", "ros,pvrcnn"], "--what"),

@@ -89,6 +89,9 @@ def _common(p: argparse.ArgumentParser, out_default: str | None = None, data: bo
     r.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes running independent stages side by side (default: 2 on a CPU with >= 2 "
                         "cores, 1 with a GPU or under torchrun; 1 runs every stage in this process)")
+    r.add_argument("--device", default=None, metavar="NAME",
+                   help="auto (default: the first CUDA device when there is one, else the CPU), cpu, cuda or "
+                        "cuda:N; sets WLST_DEVICE for the worker processes (torchrun ranks use cuda:LOCAL_RANK)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -267,8 +270,23 @@ def _experiment(args: argparse.Namespace, cfg: Any) -> Any:
     return exp
 
 
+def _device(args: argparse.Namespace) -> None:
+    name = getattr(args, "device", None)
+    if name is None:
+        return
+    from wlst.train import distributed as D
+
+    try:
+        D.default_device(name)
+    except ValueError as e:
+        raise ValueError(f"--{e}") from None
+    os.environ[D.DEVICE_ENV] = name
+
+
 def _prepare(args: argparse.Namespace) -> int:
-    """Check the execution arguments before any work: threads (set) and jobs (resolved)."""
+    """Check the execution arguments before any work: device (checked, then set for this
+    process and its workers), threads (set) and jobs (resolved)."""
+    _device(args)
     _threads(args)
     return _jobs(args)
 

@@ -374,12 +374,13 @@ class DetectorSchedule:
 
 
 def bf16_is_fast() -> bool:
-    """Whether bfloat16 autocast speeds the detector up here: a CUDA device, or a CPU whose
-    flags (``/proc/cpuinfo``) include ``avx512_bf16`` or ``amx_bf16`` (measured on such a
-    CPU: 0.11 s instead of 0.18 s of CPU per training frame of the small PointPillars)."""
-    import torch
+    """Whether bfloat16 autocast speeds the detector up here: training on a CUDA device
+    (:func:`wlst.train.distributed.default_device`), or on a CPU whose flags
+    (``/proc/cpuinfo``) include ``avx512_bf16`` or ``amx_bf16`` (measured on such a CPU: 0.11 s
+    instead of 0.18 s of CPU per training frame of the small PointPillars)."""
+    from wlst.train import distributed as D
 
-    if torch.cuda.is_available():
+    if D.current().device.type == "cuda":
         return True
     try:
         with open("/proc/cpuinfo") as f:

@@ -51,13 +51,10 @@ def auto_jobs() -> int:
     ``torchrun``, else 1 (one GPU is best used by one process at a time)."""
     if int(os.environ.get("WORLD_SIZE", "1")) > 1:
         return 1
-    try:
-        import torch
+    from wlst.train import distributed as D
 
-        if torch.cuda.is_available():
-            return 1
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
+    if D.default_device().type == "cuda":
+        return 1
     return 2 if _cpus() >= 2 else 1
 
 

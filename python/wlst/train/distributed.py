@@ -4,7 +4,12 @@ Launch any wlst training entry point with ``torchrun --nproc-per-node N ...`` (o
 ``python -m torch.distributed.run``); torchrun sets ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``,
 ``MASTER_ADDR`` and ``MASTER_PORT``, and :func:`init_distributed` turns them into a process
 group and a :class:`DistInfo`. Without those variables everything degrades to one process
-(``DistInfo()``: rank 0 of 1), so the same code runs with and without torchrun.
+(rank 0 of 1), so the same code runs with and without torchrun.
+
+Device: under torchrun with nccl each rank trains on ``cuda:<LOCAL_RANK>``; a single process
+trains on :func:`default_device`: the first CUDA device when there is one, else the CPU, or what
+the ``WLST_DEVICE`` environment variable names (``auto``, ``cpu``, ``cuda``, ``cuda:N``; the
+CLI's ``--device`` sets it, so that worker processes inherit it).
 
 The process group itself is torch's (``torch.distributed``); this module keeps no state of
 its own.
@@ -28,6 +33,7 @@ __all__ = [
     "barrier",
     "broadcast_buffers",
     "current",
+    "default_device",
     "destroy",
     "init_distributed",
     "shard",
@@ -37,6 +43,48 @@ __all__ = [
 
 T = TypeVar("T")
 
+#: The environment variable naming a one-process run's device (see :func:`default_device`).
+DEVICE_ENV = "WLST_DEVICE"
+
+
+def default_device(spec: str | None = None) -> torch.device:
+    """The device a one-process run trains on.
+
+    Args:
+        spec: ``"auto"`` (the first CUDA device when CUDA is available, else the CPU), ``"cpu"``,
+            ``"cuda"`` or ``"cuda:N"``; default the ``WLST_DEVICE`` environment variable, else
+            ``"auto"``.
+
+    Raises:
+        ValueError: an unknown name, or a CUDA device that this machine does not have (the
+            message names ``WLST_DEVICE`` when the value came from there).
+    """
+    where = "device"
+    if spec is None:
+        spec = os.environ.get(DEVICE_ENV, "").strip() or "auto"
+        where = DEVICE_ENV
+    name = spec.strip().lower()
+    if name == "auto":
+        return torch.device("cuda:0") if torch.cuda.is_available() else torch.device("cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda" or name.startswith("cuda:"):
+        index = 0
+        if name != "cuda":
+            try:
+                index = int(name[5:])
+            except ValueError:
+                raise ValueError(f"{where}: {spec!r} is not a device (auto, cpu, cuda or cuda:N)") from None
+            if index < 0:
+                raise ValueError(f"{where}: {spec!r} is not a device (auto, cpu, cuda or cuda:N)")
+        if not torch.cuda.is_available():
+            raise ValueError(f"{where}={spec}: CUDA is not available on this machine (use cpu or auto)")
+        count = torch.cuda.device_count()
+        if index >= count:
+            raise ValueError(f"{where}={spec}: this machine has {count} CUDA device(s)")
+        return torch.device(f"cuda:{index}")
+    raise ValueError(f"{where}: {spec!r} is not a device (auto, cpu, cuda or cuda:N)")
+
 
 @dataclass(frozen=True)
 class DistInfo:
@@ -44,7 +92,8 @@ class DistInfo:
 
     Attributes:
         rank / world_size / local_rank: as torchrun sets them.
-        device: the device this process trains on (``cuda:<local_rank>`` under nccl, else CPU).
+        device: the device this process trains on (``cuda:<local_rank>`` under nccl; in one
+            process :func:`default_device`; else the CPU).
     """
 
     rank: int = 0
@@ -64,9 +113,10 @@ class DistInfo:
 
 
 def current() -> DistInfo:
-    """The :class:`DistInfo` of an already initialised process group (or one process)."""
+    """The :class:`DistInfo` of an already initialised process group (or one process, on
+    :func:`default_device`)."""
     if not (dist.is_available() and dist.is_initialized()):
-        return DistInfo()
+        return DistInfo(device=default_device())
     local = int(os.environ.get("LOCAL_RANK", dist.get_rank()))
     backend = dist.get_backend()
     dev = torch.device(f"cuda:{local}") if backend == "nccl" else torch.device("cpu")
@@ -80,14 +130,15 @@ def init_distributed(backend: str | None = None) -> DistInfo:
         backend: ``"gloo"`` or ``"nccl"``; default nccl when CUDA is available, else gloo.
 
     Returns:
-        This process's :class:`DistInfo` (``DistInfo()`` when not launched by torchrun with
-        ``WORLD_SIZE > 1``). Calling it again returns the existing group's info.
+        This process's :class:`DistInfo` (rank 0 of 1 on :func:`default_device` when not
+        launched by torchrun with ``WORLD_SIZE > 1``). Calling it again returns the existing
+        group's info.
     """
     if dist.is_available() and dist.is_initialized():
         return current()
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1 or not dist.is_available():
-        return DistInfo()
+        return DistInfo(device=default_device())
     if backend is None:
         backend = "nccl" if torch.cuda.is_available() else "gloo"
     local = int(os.environ.get("LOCAL_RANK", os.environ.get("RANK", "0")))
