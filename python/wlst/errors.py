@@ -18,6 +18,7 @@ __all__ = [
     "CheckpointError",
     "ConfigError",
     "RunLockedError",
+    "WorkerDiedError",
 ]
 
 
@@ -49,3 +50,8 @@ class ConfigError(WlstError, ValueError):
 
 class RunLockedError(WlstError):
     """A run directory is in use by another process (its PID is in the message)."""
+
+
+class WorkerDiedError(WlstError):
+    """A ``--jobs`` worker process ended without finishing its stage (killed, e.g. by the
+    kernel's out-of-memory killer); the run directory keeps every finished step."""

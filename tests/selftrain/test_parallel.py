@@ -30,10 +30,12 @@ def test_stage_graph(tiny_root: Path, tmp_path: Path) -> None:
     exp = Experiment(tiny_config(tiny_root, ALL_METHODS + ("wlst_clocs",)), tmp_path / "run", progress=False,
                      log=lambda s: None)
     units = {u.key: u for u in build_graph(exp.cfg, frame_counts(exp.ctx))}
-    assert set(units) == {"pretrain/ros", "pretrain/sn", "pretrain/autolabeler",
+    assert set(units) == {"pretrain/plain", "pretrain/ros", "pretrain/sn", "pretrain/autolabeler",
                           *(f"method/{m}" for m in ALL_METHODS + ("wlst_clocs",))}
-    assert units["pretrain/ros"].deps == units["method/oracle"].deps == ()
-    assert units["method/source_only"].deps == units["method/st3d"].deps == ("pretrain/ros",)
+    assert units["pretrain/ros"].deps == units["pretrain/plain"].deps == units["method/oracle"].deps == ()
+    # Source Only is the plain source model (no ROS); the self-training starts from ROS
+    assert units["method/source_only"].deps == ("pretrain/plain",)
+    assert units["method/st3d"].deps == ("pretrain/ros",)
     assert units["method/sn"].deps == units["method/st3d_sn"].deps == ("pretrain/sn",)
     assert set(units["method/wlst"].deps) == {"pretrain/ros", "pretrain/autolabeler"}
     assert set(units["method/wlst_clocs"].deps) == {"pretrain/ros", "pretrain/autolabeler"}
@@ -144,3 +146,35 @@ def test_parallel_killed_and_resumed_matches_sequential(tiny_root: Path, tmp_pat
         assert rec[run][k] == rec[ref][k], k
     assert any(k.startswith(keys.train(keys.step("wlst", "round1"))) for k in rec[ref])
     assert any(k.startswith(keys.train_prefix("oracle")) for k in rec[ref])
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_worker_killed_gives_one_line_error(tiny_root: Path, tmp_path: Path) -> None:
+    """A worker killed under the parent (the OOM killer's way) ends the run with one
+    ``wlst: error:`` line naming the lost stages and ``--resume``, not a traceback."""
+    cfg = write_config(tmp_path / "cfg.json", tiny_config(tiny_root, METHODS))
+    run = tmp_path / "run"
+    p = _start(cfg, run, jobs=2, resume=False)
+    t0 = time.monotonic()
+    victim = None
+    while victim is None:
+        assert p.poll() is None, p.log.read_text()[-3000:]  # type: ignore[attr-defined]
+        assert time.monotonic() - t0 < 300, "no worker process appeared"
+        for c in _children(p.pid):
+            try:
+                cmd = Path(f"/proc/{c}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"spawn_main" in cmd and b"resource_tracker" not in cmd and (run / "log.txt").exists() \
+                    and b"[jobs]" in (run / "log.txt").read_bytes():
+                victim = c
+                break
+        time.sleep(0.05)
+    os.kill(victim, signal.SIGKILL)
+    p.wait(timeout=120)
+    out = p.log.read_text()  # type: ignore[attr-defined]
+    assert p.returncode == 2, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    errors = [line for line in out.splitlines() if line.startswith("wlst: error:")]
+    assert len(errors) == 1 and "worker process died" in errors[0] and "--resume" in errors[0], out[-3000:]
+    assert "pretrain/" in errors[0] or "method/" in errors[0]

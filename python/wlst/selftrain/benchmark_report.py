@@ -14,7 +14,7 @@ from wlst.selftrain.names import display_name
 
 __all__ = ["format_markdown"]
 
-_ORDER = ("source_only", "sn", "st3d", "st3d_sn", "wlst", "oracle")
+_ORDER = ("source_only", "source_only_ros", "sn", "st3d", "st3d_sn", "wlst", "oracle")
 
 
 def _cell(stat: Mapping[str, Any], noise: float | None) -> str:

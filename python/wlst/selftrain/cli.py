@@ -319,9 +319,9 @@ def _cmd_pretrain(args: argparse.Namespace) -> int:
     from wlst.errors import ConfigError
 
     what = _split(args.what)
-    bad = [w for w in what if w not in ("ros", "sn", "autolabeler")]
+    bad = [w for w in what if w not in ("plain", "ros", "sn", "autolabeler")]
     if bad or not what:
-        raise ConfigError(f"--what: expected a comma list of ros, sn, autolabeler; got {args.what!r}")
+        raise ConfigError(f"--what: expected a comma list of plain, ros, sn, autolabeler; got {args.what!r}")
     _prepare(args)
     cfg = _command_config(args, methods=())
     with _run_lock(args.out):
@@ -490,7 +490,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        description="Pre-train on the labelled source: the detector with random object scaling "
                                    "(ros) and/or statistical normalisation (sn), and the autolabeler.",
                        epilog=_EXAMPLES, formatter_class=fmt)
-    p.add_argument("--what", default="ros,sn,autolabeler", help="comma list of ros, sn, autolabeler (default all)")
+    p.add_argument("--what", default="plain,ros,sn,autolabeler",
+                   help="comma list of plain (Source Only's), ros, sn, autolabeler (default all)")
     _common(p)
     p.set_defaults(func=_cmd_pretrain)
 

@@ -43,10 +43,44 @@ from wlst.selftrain.methods import (
     ring_view_detector,
 )
 
-__all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "TINY", "demo_data_config", "run_demo",
-           "simulate_task"]
+__all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "TINY", "SceneChange", "demo_data_config",
+           "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
+
+
+@dataclass(frozen=True)
+class SceneChange:
+    """What a profile changes in both simulated domains of its task (``None``: the preset's
+    value), to make short profiles learnable: busier streets give more cars per frame, a
+    shorter label range drops the far cars with few points.
+
+    Attributes:
+        parking_probability / parked_occupancy: :class:`~wlst.sim.config.SceneConfig` fields.
+        max_label_range: :class:`~wlst.sim.config.LabelConfig` field (BEV metres; farther
+            objects are ``DontCare`` in camera labels and absent from 3D labels).
+    """
+
+    parking_probability: float | None = None
+    parked_occupancy: float | None = None
+    max_label_range: float | None = None
+
+    def __post_init__(self) -> None:
+        from wlst.config import check_number
+
+        for name in ("parking_probability", "parked_occupancy"):
+            if getattr(self, name) is not None:
+                check_number(self, name, 0, 1)
+        if self.max_label_range is not None:
+            check_number(self, "max_label_range", 0, lo_open=True)
+
+    def apply(self, preset: Any) -> Any:
+        """``preset`` (a :class:`~wlst.sim.config.DomainPreset`) with these changes."""
+        scene = {k: v for k, v in (("parking_probability", self.parking_probability),
+                                   ("parked_occupancy", self.parked_occupancy)) if v is not None}
+        labels = preset.labels if self.max_label_range is None else replace(preset.labels,
+                                                                             max_label_range=self.max_label_range)
+        return replace(preset, scene=replace(preset.scene, **scene), labels=labels)
 
 
 @dataclass(frozen=True)
@@ -63,6 +97,7 @@ class DemoProfile:
         sim_seed: seed of the simulation (the target uses ``sim_seed + 1``).
         experiment: the training settings; its ``data`` is a placeholder that
             :meth:`config_for` replaces.
+        scenes: changes to both domains' presets (:class:`SceneChange`; none by default).
     """
 
     name: str
@@ -72,6 +107,7 @@ class DemoProfile:
     experiment: ExperimentConfig
     task: str = "waymo_like->kitti_like"
     sim_seed: int = 0
+    scenes: SceneChange = SceneChange()
 
     def __post_init__(self) -> None:
         from wlst.config import check_int, check_number
@@ -85,6 +121,16 @@ class DemoProfile:
             task_by_name(self.task)
         except ConfigError as e:
             raise FieldError(type(self).__name__, "task", str(e)) from None
+
+    def sim_task(self) -> Any:
+        """The simulated task (a :class:`~wlst.sim.config.TaskConfig`) with :attr:`scenes`
+        applied to its two domains."""
+        from wlst.sim.presets import task_by_name
+
+        t = task_by_name(self.task)
+        if self.scenes == SceneChange():
+            return t
+        return replace(t, source=self.scenes.apply(t.source), target=self.scenes.apply(t.target))
 
     def config_for(self, out: str | Path) -> ExperimentConfig:
         """The experiment config with the data roots under ``out/data`` (a ring-view target
@@ -148,15 +194,26 @@ TINY = DemoProfile(
     ),
 )
 
-#: ``wlst demo --quick``: a first look in about five minutes of two idle cores (the models are
-#: barely trained: expect small APs).
+#: The quick profile's detector range: the front 40.96 m x +-20.48 m (a 128 x 128 grid of
+#: 0.32 m pillars, 0.64 of the ``small`` preset's cells).
+QUICK_RANGE = (0.0, -20.48, -2.0, 40.96, 20.48, 4.0)
+
+#: ``wlst demo --quick``: the comparison in about five minutes of two idle cores. It trades
+#: realism and range for learnable models in that time: busier streets in both domains
+#: (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of 3),
+#: labels and detector out to about 41-46 m (the ``small`` detector over the front 40.96 m x
+#: +-20.48 m), 60 source frames, 90 target frames (60 weakly labelled + 30 for evaluation),
+#: 6 pre-training epochs, the autolabeler at 256 points (3 + 8 epochs), one self-training
+#: round of two epochs.
 QUICK = DemoProfile(
-    name="quick", source_frames=60, target_frames=60, target_val_fraction=1 / 3,
+    name="quick", source_frames=60, target_frames=90, target_val_fraction=1 / 3,
+    scenes=SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=46.0),
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
-        detector=DetectorChoice(),
+        detector=DetectorChoice(pointpillars=replace(PointPillarsConfig.small(),
+                                                     pillars=PillarConfig(point_range=QUICK_RANGE))),
         pretrain=DetectorSchedule(epochs=6, batch_size=2),
-        autolabeler=_autolabeler(128, 2, 3, 64),
+        autolabeler=_autolabeler(256, 3, 8, 64),
         selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=2, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
@@ -195,10 +252,9 @@ def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,
     (another task, frame count or seed) is an error unless ``replace_other``, which
     simulates it again.
     """
-    from wlst.sim.presets import task_by_name
     from wlst.sim.writer import META_NAME, dataset_matches, write_dataset
 
-    t = task_by_name(profile.task)
+    t = profile.sim_task()
     data = demo_data_config(profile.task, out)
     roots = []
     for preset, n, val, seed, root in (

@@ -3,7 +3,7 @@
 Three kinds of keys name what a run has done (:class:`~wlst.selftrain.run_dir.RunDir`):
 
 * **Stage keys** (``state.json`` ``done``): the schedulable stages of the graph
-  (:mod:`wlst.selftrain.stages`): ``pretrain/ros``, ``pretrain/sn``, ``pretrain/autolabeler``
+  (:mod:`wlst.selftrain.stages`): ``pretrain/plain``, ``pretrain/ros``, ``pretrain/sn``, ``pretrain/autolabeler``
   and ``method/<name>``. Each stage has a *scope*: the prefix of every step it records
   (``pretrain/ros`` for a pre-training, ``<name>`` for a method).
 * **Step keys** (``state.json`` ``done``): the resumable steps inside a stage, ``<scope>/<part>/...``
@@ -23,7 +23,7 @@ __all__ = ["eval_record", "eval_step", "method_stage", "pretrain_stage", "qualit
 
 
 def pretrain_stage(kind: str) -> str:
-    """Stage key of a pre-training: ``"ros"``, ``"sn"`` (detector) or ``"autolabeler"``."""
+    """Stage key of a pre-training: ``"plain"``, ``"ros"``, ``"sn"`` (detector) or ``"autolabeler"``."""
     return f"pretrain/{kind}"
 
 

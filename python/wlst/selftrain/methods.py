@@ -96,9 +96,10 @@ class MethodConfig:
     Attributes:
         name: the method's key in results (``results.json`` ``methods[name]``) and in the run
             directory's state.
-        init: the pre-trained detector it starts from: ``"ros"`` (random object scaling),
-            ``"sn"`` (statistical normalisation) or ``"none"`` (oracle: trained from scratch
-            on the target's ground truth).
+        init: the pre-trained detector it starts from: ``"plain"`` (source training with the
+            world augmentations only: the papers' Source Only), ``"ros"`` (random object
+            scaling), ``"sn"`` (statistical normalisation) or ``"none"`` (oracle: trained from
+            scratch on the target's ground truth).
         selftrain: ``"none"``, ``"st3d"``, ``"st3dpp"``, ``"wlst"`` or ``"oracle"``.
         fusion: WLST's pseudo-label fusion.
         fusion_preset: consistency-fusion thresholds: the experiment's ``consistency``
@@ -118,7 +119,7 @@ class MethodConfig:
     """
 
     name: str
-    init: Literal["ros", "sn", "none"]
+    init: Literal["plain", "ros", "sn", "none"]
     selftrain: Literal["none", "st3d", "st3dpp", "wlst", "oracle"]
     fusion: FusionName = "consistency"
     fusion_preset: Literal["paper", "released"] = "paper"
@@ -129,7 +130,7 @@ class MethodConfig:
     autolabeler_kind: str | None = None
 
     def __post_init__(self) -> None:
-        check_choice(self, "init", ("ros", "sn", "none"))
+        check_choice(self, "init", ("plain", "ros", "sn", "none"))
         # the kinds and fusions are open registries (selftrain.adapt: register_method /
         # register_fusion): the graph resolves them before any work and names the known ones
         for name in ("selftrain", "fusion"):
@@ -145,7 +146,10 @@ class MethodConfig:
 
 def _methods() -> dict[str, MethodConfig]:
     out = {
-        "source_only": MethodConfig("source_only", "ros", "none"),
+        # Source Only "directly evaluates the source domain pre-trained model" (the paper; the
+        # ST3D papers' Source Only rows have no ROS): ROS is where the self-training starts
+        "source_only": MethodConfig("source_only", "plain", "none"),
+        "source_only_ros": MethodConfig("source_only_ros", "ros", "none"),
         "sn": MethodConfig("sn", "sn", "none"),
         "st3d": MethodConfig("st3d", "ros", "st3d"),
         "st3d_sn": MethodConfig("st3d_sn", "sn", "st3d"),

@@ -10,12 +10,14 @@ ALL_METHODS: tuple[str, ...] = ("source_only", "sn", "st3d", "st3d_sn", "wlst", 
 FUSIONS: tuple[str, ...] = ("consistency", "nms", "bayesian", "clocs", "detector_only", "autolabeler_only")
 #: Every built-in method (:data:`wlst.selftrain.methods.METHODS` has their configs).
 METHOD_NAMES: tuple[str, ...] = (ALL_METHODS + tuple(f"wlst_{f}" for f in FUSIONS[1:])
-                                 + ("wlst_background", "wlst_released", "wlst_fgr", "st3dpp", "st3dpp_sn"))
+                                 + ("wlst_background", "wlst_released", "wlst_fgr", "st3dpp", "st3dpp_sn",
+                                    "source_only_ros"))
 #: The methods that produce pseudo-labels.
 SELFTRAIN_METHODS: tuple[str, ...] = tuple(m for m in METHOD_NAMES if m.startswith(("st3d", "wlst")))
 
 _DISPLAY = {
     "source_only": "Source Only",
+    "source_only_ros": "Source Only (ROS)",
     "sn": "SN",
     "st3d": "ST3D",
     "st3d_sn": "ST3D (w/ SN)",

@@ -28,9 +28,10 @@ import os
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import TYPE_CHECKING
 
-from wlst.errors import ConfigError
+from wlst.errors import ConfigError, WorkerDiedError
 
 if TYPE_CHECKING:
     from wlst.selftrain.context import RunContext
@@ -175,6 +176,12 @@ def run_stages(ctx: RunContext, jobs: int, threads: int | None = None, progress:
                 s = running.pop(f)
                 try:
                     f.result()
+                except BrokenProcessPool:
+                    lost = ", ".join(sorted({s.key, *(r.key for r in running.values())}))
+                    ctx.info(f"[jobs] a worker process died while running {lost}; stopping the other workers")
+                    raise WorkerDiedError(
+                        f"a worker process died while running {lost} (killed, out of memory?); finished steps "
+                        f"are kept: continue with --resume (--jobs 1 needs less memory)") from None
                 except BaseException:
                     ctx.info(f"[jobs] stage {s.key} failed; stopping the other workers (resume with --resume)")
                     raise

@@ -1,4 +1,5 @@
-"""Source pre-training stages: the detector with ROS or SN, and the autolabeler.
+"""Source pre-training stages: the detector plain (Source Only), with ROS or with SN, and the
+autolabeler.
 
 Each is a resumable stage of the graph (:mod:`wlst.selftrain.stages`; keys
 :func:`~wlst.selftrain.keys.pretrain_stage`), shared by every method that starts from it
@@ -24,8 +25,10 @@ from wlst.selftrain.context import RunContext
 __all__ = ["AUTOLABELER", "DETECTOR_KINDS", "autolabeler_checkpoint", "autolabeler_trainable", "detector_checkpoint", "pretrain_augment",
            "pretrained_autolabeler", "pretrained_detector"]
 
-#: The detector pre-trainings (ROS: random object scaling; SN: statistical normalisation).
-DETECTOR_KINDS: tuple[str, ...] = ("ros", "sn")
+#: The detector pre-trainings: plain (the world augmentations only: the papers' Source Only),
+#: ROS (random object scaling: where ST3D, ST3D++ and WLST start), SN (statistical
+#: normalisation).
+DETECTOR_KINDS: tuple[str, ...] = ("plain", "ros", "sn")
 #: Stage key of the autolabeler's pre-training.
 AUTOLABELER = keys.pretrain_stage("autolabeler")
 
@@ -41,10 +44,13 @@ def autolabeler_checkpoint(ctx: RunContext) -> Path:
 
 
 def pretrain_augment(ctx: RunContext, kind: str) -> Any:
-    """Source pre-training pipeline: ROS or SN on the cars, then the world augmentations."""
+    """Source pre-training pipeline: ROS or SN on the cars (nothing for ``plain``), then the
+    world augmentations."""
     from wlst.data.augment import Compose, ObjectScaling, StatisticalNormalization
 
     cfg = ctx.cfg
+    if kind == "plain":
+        return Compose(tuple(cfg.pretrain.world_augmentations()))
     if kind == "ros":
         obj: Any = ObjectScaling(cfg.ros_range[0], cfg.ros_range[1], classes=("Car",))
     elif kind == "sn":
@@ -55,7 +61,7 @@ def pretrain_augment(ctx: RunContext, kind: str) -> Any:
 
 
 def pretrained_detector(ctx: RunContext, kind: str) -> Path:
-    """Checkpoint of the source-pre-trained detector (``"ros"`` or ``"sn"``); trains it
+    """Checkpoint of the source-pre-trained detector (a :data:`DETECTOR_KINDS` name); trains it
     first unless done (resumable)."""
     from wlst.models.detector.train import train_detector
 

@@ -13,7 +13,7 @@ from wlst.selftrain.names import display_name
 
 __all__ = ["format_detail_table", "format_pseudo_label_table", "format_results_table"]
 
-_ORDER = ("source_only", "st3d", "sn", "st3d_sn", "wlst")
+_ORDER = ("source_only", "source_only_ros", "st3d", "sn", "st3d_sn", "wlst")
 
 
 def _name(method: str) -> str:

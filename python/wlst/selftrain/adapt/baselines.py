@@ -17,8 +17,8 @@ __all__ = ["Oracle", "SourceOnly"]
 
 
 class SourceOnly(Method):
-    """Source Only (``init = "ros"``) and SN (``init = "sn"``): the pre-trained detector,
-    evaluated on the target."""
+    """Source Only (``init = "plain"``; ``source_only_ros``: ``"ros"``) and SN (``init = "sn"``):
+    the pre-trained detector, evaluated on the target."""
 
     def run(self) -> TargetScore:
         """The cached evaluation of the pre-trained detector."""

@@ -1,0 +1,58 @@
+"""Demo profiles: :class:`SceneChange` (a profile's easier scenes) reaches the simulated data."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wlst.config import FieldError
+from wlst.errors import ConfigError
+from wlst.selftrain.demo import QUICK, TINY, SceneChange, simulate_task
+from wlst.sim.presets import KITTI_LIKE, WAYMO_TO_KITTI
+from wlst.sim.simulate import simulate_frame
+
+
+def test_scene_change_apply_and_validate() -> None:
+    assert SceneChange().apply(KITTI_LIKE) == KITTI_LIKE
+    ch = SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=45.0)
+    p = ch.apply(KITTI_LIKE)
+    assert (p.scene.parking_probability, p.scene.parked_occupancy, p.labels.max_label_range) == (1.0, 0.7, 45.0)
+    # everything else stays the preset's
+    assert replace(p, scene=KITTI_LIKE.scene, labels=KITTI_LIKE.labels) == KITTI_LIKE
+    assert p.scene.car_size == KITTI_LIKE.scene.car_size and p.lidar == KITTI_LIKE.lidar
+    for bad in ({"parking_probability": 1.5}, {"parked_occupancy": -0.1}, {"max_label_range": 0.0}):
+        with pytest.raises(FieldError, match=next(iter(bad))):
+            SceneChange(**bad)  # type: ignore[arg-type]
+
+
+def test_busier_streets_hold_more_cars() -> None:
+    """The change is real: the same seeds give more labelled cars per frame."""
+    busy = SceneChange(parking_probability=1.0, parked_occupancy=0.7).apply(KITTI_LIKE)
+
+    def cars(preset: object) -> int:
+        return sum(int(np.sum(simulate_frame(preset, 3, i, render=False).names == "Car")) for i in range(6))  # type: ignore[arg-type]
+
+    assert cars(busy) > 1.5 * cars(KITTI_LIKE)
+
+
+def test_profile_scenes_reach_the_simulation(tmp_path: Path) -> None:
+    ch = SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=30.0)
+    prof = replace(TINY, source_frames=2, target_frames=3, scenes=ch)
+    t = prof.sim_task()
+    assert t.source == ch.apply(WAYMO_TO_KITTI.source) and t.target == ch.apply(WAYMO_TO_KITTI.target)
+    assert replace(prof, scenes=SceneChange()).sim_task() == WAYMO_TO_KITTI
+    src, tgt = simulate_task(prof, tmp_path, progress=False, log=lambda s: None)
+    # no 3D label beyond the shortened label range
+    for f in sorted((tgt / "training" / "label_2").glob("*.txt")) + sorted((src / "training" / "label_all").glob("*.txt")):
+        for line in f.read_text().splitlines():
+            v = line.split()
+            if v[0] != "DontCare":
+                x, z = float(v[11]), float(v[13])  # camera frame: BEV range from x and z
+                assert np.hypot(x, z) < 32.0, (f, line)
+    # the data on disk is the changed scenes': the unchanged profile does not take it for its own
+    with pytest.raises(ConfigError, match="another simulation"):
+        simulate_task(replace(prof, scenes=SceneChange()), tmp_path, progress=False, log=lambda s: None)
+    assert QUICK.scenes != SceneChange()
