@@ -112,6 +112,33 @@ def test_gather_samples_only_inside_points_and_counts_them():
     assert not torch.equal(other.points, out.points)
 
 
+def test_gather_prefilter_equals_the_dense_test(monkeypatch):
+    """The Rust-core cut of a large frame to the points near any ROI changes nothing: same
+    counts and the same sampled points as the dense (M, N) test over every point, also for
+    points exactly on an enlarged ROI's faces and for many overlapping ROIs."""
+    from wlst.models.detector import refine
+
+    rng = np.random.default_rng(7)
+    rois = _random_rois(rng, 40)
+    rois[20:, :2] = rois[:20, :2] + rng.normal(0, 0.4, (20, 2))  # overlapping pairs
+    enlarge = (0.6, 0.6, 0.3)
+    pts = [rng.uniform([-5, -30, -3], [60, 30, 3], (20000, 3))]
+    for r in rois[:10]:  # points on the enlarged faces (ROI frame) of some ROIs
+        half = r[3:6] / 2 + enlarge
+        local = rng.uniform(-half, half, (50, 3))
+        local[:, 0] = half[0] * np.sign(local[:, 0])
+        c, s = np.cos(r[6]), np.sin(r[6])
+        pts.append(np.stack([c * local[:, 0] - s * local[:, 1] + r[0], s * local[:, 0] + c * local[:, 1] + r[1],
+                             local[:, 2] + r[2]], 1))
+    p = torch.from_numpy(np.concatenate(pts)).float()
+    assert len(p) > refine._PREFILTER_MIN_POINTS
+    fast = gather_roi_points(p, torch.from_numpy(rois).float(), enlarge, 64, torch.Generator().manual_seed(5))
+    monkeypatch.setattr(refine, "_PREFILTER_MIN_POINTS", 10**9)
+    dense = gather_roi_points(p, torch.from_numpy(rois).float(), enlarge, 64, torch.Generator().manual_seed(5))
+    assert torch.equal(fast.count, dense.count) and int(dense.count.sum()) > 0
+    torch.testing.assert_close(fast.points, dense.points, rtol=0, atol=1e-5)
+
+
 def test_empty_roi_gives_zero_points_and_flag_and_no_crash():
     rng = np.random.default_rng(2)
     rois = np.array([[0, 0, 0.8, 4, 1.7, 1.5, 0.3], [80, 80, 0.8, 4, 1.7, 1.5, 0.0]])

@@ -115,6 +115,25 @@ class RoiPoints:
         return self.count == 0
 
 
+#: Frames with more points than this are first cut (on the CPU) to the points inside any
+#: enlarged ROI (+ :data:`_PREFILTER_MARGIN`) by the Rust core's BEV-binned
+#: ``points_in_boxes``; the exact test then runs on those only. The result is the same (the
+#: cut keeps a superset of every ROI's points, in their order); the dense ``(M, N)`` test over
+#: the whole frame was 40 % of a training step of the demo's detector.
+_PREFILTER_MIN_POINTS = 2048
+_PREFILTER_MARGIN = 0.01
+
+
+def _candidates(pts: torch.Tensor, rois: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
+    """(N', ) int64 indices (ascending) of the points of ``pts`` (N, 3) inside at least one of
+    the ROIs with half sizes ``half`` (M, 3) grown by :data:`_PREFILTER_MARGIN`."""
+    from wlst._core import points_in_boxes
+
+    grown = torch.cat([rois[:, :3], 2 * (half + _PREFILTER_MARGIN), rois[:, 6:7]], 1)
+    inside = points_in_boxes(pts.detach().numpy(), grown.detach().numpy())
+    return torch.from_numpy(np.flatnonzero(inside >= 0))
+
+
 def gather_roi_points(points: torch.Tensor, rois: torch.Tensor, enlarge: Sequence[float], num_points: int,
                       generator: torch.Generator | None = None) -> RoiPoints:
     """Sample ``num_points`` canonical points per ROI, uniformly with replacement among the
@@ -133,6 +152,8 @@ def gather_roi_points(points: torch.Tensor, rois: torch.Tensor, enlarge: Sequenc
         pts = points[:, :3].to(device=dev, dtype=torch.float32)
         rois = rois.float()
         half = rois[:, 3:6] / 2 + torch.tensor(list(enlarge), dtype=torch.float32, device=dev)
+        if dev.type == "cpu" and m > 0 and len(pts) > _PREFILTER_MIN_POINTS:
+            pts = pts[_candidates(pts, rois, half)]
         # ROI-frame x and y of every point for every ROI by one (2M, 2) x (2, N) matmul:
         # x' = c px + s py - (c cx + s cy), y' = -s px + c py - (-s cx + c cy)
         c, s = torch.cos(rois[:, 6]), torch.sin(rois[:, 6])
