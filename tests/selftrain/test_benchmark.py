@@ -185,6 +185,42 @@ def test_bad_spec(kw: dict, match: str) -> None:
         BenchmarkSpec(**{**base, **kw})
 
 
+def test_sub_runs_get_their_task_settings_and_ring_detector(tmp_path: Path) -> None:
+    """A sub-run is configured as ``wlst demo --task`` configures it: its paper task's settings
+    (not Waymo -> KITTI's for every task), a 360-degree detector for the ring target, the
+    profile's overrides, and the spec's ``--set`` last."""
+    from wlst.selftrain.benchmark import sub_run_config
+    from wlst.selftrain.demo import PROFILES, QUICK
+    from wlst.selftrain.task_settings import settings_for
+
+    spec = BenchmarkSpec(tasks=("waymo-kitti", "waymo-nuscenes", "nuscenes-kitti"), methods=("st3d", "wlst"),
+                         seeds=(0, 2), profile="quick", overrides=("selftrain.lr=0.0005",))
+    for task, paper in (("waymo-kitti", "waymo-kitti"), ("waymo-nuscenes", "waymo-nuscenes"),
+                        ("nuscenes-kitti", "nuscenes-kitti")):
+        cfg = sub_run_config(spec, task, 2, tmp_path / task)
+        s = settings_for(paper)
+        assert cfg.task_settings == paper and cfg.task_table == s, task
+        assert tuple(cfg.ros_range) == tuple(s.ros_range), task
+        assert cfg.seed == 2 and cfg.methods == ("st3d", "wlst") and cfg.selftrain.lr == 0.0005
+        rng = cfg.detector.pointpillars.pillars.point_range
+        assert (rng[0] < 0) == (task == "waymo-nuscenes"), (task, rng)  # ring target: 360 degrees
+        for o in QUICK.overrides:  # the profile's own settings survive the task settings
+            key, val = o.split("=", 1)
+            obj = cfg
+            for part in key.split("."):
+                obj = getattr(obj, part)
+            assert obj == type(obj)(val), o
+    # the spec's --set wins over the profile's overrides
+    if PROFILES["quick"].overrides:
+        key = PROFILES["quick"].overrides[0].split("=", 1)[0]
+        spec2 = BenchmarkSpec(tasks=("waymo-kitti",), methods=("wlst",), seeds=(0,), profile="quick",
+                              overrides=(f"{key}=0.55",))
+        obj = sub_run_config(spec2, "waymo-kitti", 0, tmp_path / "w")
+        for part in key.split("."):
+            obj = getattr(obj, part)
+        assert obj == 0.55
+
+
 def test_parse_seeds_and_profiles() -> None:
     assert parse_seeds("0, 1,2") == (0, 1, 2)
     for bad in ("0,x", "", " , "):

@@ -56,3 +56,15 @@ def test_profile_scenes_reach_the_simulation(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="another simulation"):
         simulate_task(replace(prof, scenes=SceneChange()), tmp_path, progress=False, log=lambda s: None)
     assert QUICK.scenes != SceneChange()
+
+
+def test_profile_overrides_come_after_the_task_settings(tmp_path: Path) -> None:
+    """A profile's ``overrides`` survive the task settings (which would reset ST3D's
+    thresholds) and the user's ``--set`` wins over them."""
+    prof = replace(TINY, overrides=("st3d.pos_thresh=0.45", "consistency.t_score=0.35"))
+    cfg = prof.resolved(tmp_path)
+    assert (cfg.st3d.pos_thresh, cfg.consistency.t_score) == (0.45, 0.35)
+    assert TINY.resolved(tmp_path).st3d.pos_thresh == cfg.task_table.st3d_pos  # type: ignore[union-attr]
+    assert prof.resolved(tmp_path, ["st3d.pos_thresh=0.5"]).st3d.pos_thresh == 0.5
+    with pytest.raises(FieldError, match="overrides"):
+        replace(TINY, overrides=("st3d.no_such_key=1",))

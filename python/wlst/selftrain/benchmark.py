@@ -39,7 +39,7 @@ from typing import Any
 
 from wlst.errors import ConfigError
 
-__all__ = ["BENCH_TASKS", "BenchmarkSpec", "aggregate", "parse_seeds", "run_benchmark", "spec_profile"]
+__all__ = ["BENCH_TASKS", "BenchmarkSpec", "aggregate", "parse_seeds", "run_benchmark", "spec_profile", "sub_run_config"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -194,10 +194,21 @@ def _check_spec(root: Path, spec: BenchmarkSpec, resume: bool) -> None:
     save_json_atomic(path, new)
 
 
+def sub_run_config(spec: BenchmarkSpec, task: str, seed: int, data: str | Path) -> Any:
+    """The :class:`~wlst.selftrain.methods.ExperimentConfig` of one sub-run reading the
+    simulation in ``data``: as ``wlst demo --task`` builds it (the paper task's settings, a
+    360-degree detector for a ring target, the profile's overrides), with the spec's methods and
+    training seed, then the spec's ``--set`` overrides."""
+    from wlst.selftrain.task_config import resolve_config
+
+    profile = spec_profile(spec, task, seed)
+    cfg = replace(profile.config_for(data), methods=spec.methods_for(task), seed=spec.seeds_of(seed)[1])
+    return resolve_config(cfg, [*profile.overrides, *spec.overrides])
+
+
 def _run_one(root: Path, spec: BenchmarkSpec, task: str, seed: int, jobs: int, threads: int | None,
              progress: bool) -> dict[str, Any]:
-    from wlst.config import apply_overrides
-    from wlst.selftrain.demo import demo_data_config, simulate_task
+    from wlst.selftrain.demo import simulate_task
     from wlst.selftrain.framework import Experiment
     from wlst.selftrain.run_dir import RunDir
 
@@ -205,9 +216,7 @@ def _run_one(root: Path, spec: BenchmarkSpec, task: str, seed: int, jobs: int, t
     data = _data_dir(root, task, profile.sim_seed)
     with RunDir(data).lock():
         simulate_task(profile, data, progress=progress, log=_LOG.info)
-    cfg = replace(profile.experiment, data=demo_data_config(profile.task, data), task=profile.task,
-                  methods=spec.methods_for(task), seed=spec.seeds_of(seed)[1])
-    cfg = apply_overrides(cfg, list(spec.overrides))
+    cfg = sub_run_config(spec, task, seed, data)
     out = run_dir_of(root, task, seed)
     _LOG.info(f"[benchmark] {task} seed {seed}: {', '.join(cfg.methods)} -> {out}")
     with RunDir(out).lock():

@@ -159,8 +159,9 @@ def _with_data(d: dict[str, Any], args: argparse.Namespace, where: str) -> dict[
     return d
 
 
-def _profile_config(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
-    """The config mapping of ``--source/--target`` without ``--config`` and where it came from."""
+def _profile_config(args: argparse.Namespace) -> tuple[dict[str, Any], str, tuple[str, ...]]:
+    """The config mapping of ``--source/--target`` without ``--config``, where it came from and
+    the demo profile's own overrides (applied after the task settings, before ``--set``)."""
     from wlst.config import to_dict
     from wlst.selftrain.config_files import TASKS, read_config_file, task_config, task_for_formats
     from wlst.selftrain.demo import PROFILES
@@ -170,7 +171,7 @@ def _profile_config(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         d = to_dict(PROFILES[profile].experiment)
         d["data"] = {k: v for k, v in d["data"].items() if k not in ("source_root", "target_root")}
         d["data"].update(source_format=args.source_format or "waymo", target_format=args.target_format or "kitti")
-        return d, f"--profile {profile}"
+        return d, f"--profile {profile}", PROFILES[profile].overrides
     task = args.task
     if task is None:
         task = task_for_formats(args.source_format or "waymo", args.target_format or "kitti")
@@ -180,7 +181,7 @@ def _profile_config(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     d.setdefault("data", {})
     if isinstance(d["data"], dict):
         d["data"] = {"source_format": fmts[0], "target_format": fmts[1], **d["data"]}
-    return d, f"--config {path}"
+    return d, f"--config {path}", ()
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -196,6 +197,7 @@ def _config(args: argparse.Namespace) -> Any:
     if args.task is not None and args.config:
         raise ConfigError("--task picks a configs/<task>/ file; give it or --config FILE, not both")
     profile = False  # the --source/--target path: a demo profile or the task's configs/ file
+    profile_overrides: tuple[str, ...] = ()
     if args.config:
         where = f"--config {args.config}"
         d = _with_data(read_config_file(args.config), args, where)
@@ -209,7 +211,7 @@ def _config(args: argparse.Namespace) -> Any:
         _check_data(cfg, where)
         return cfg
     elif args.source and args.target:
-        d, where = _profile_config(args)
+        d, where, profile_overrides = _profile_config(args)
         d = _with_data(d, args, where)
         profile = True
     elif args.resume:
@@ -225,7 +227,7 @@ def _config(args: argparse.Namespace) -> Any:
     # the profile path gets its paper task's settings first (wlst.selftrain.task_config), then
     # --set on top; a --config FILE is taken as it is (its task_settings still names the task)
     resolve = profile and cfg.task_table is None
-    cfg = resolve_config(cfg, args.overrides) if resolve else apply_overrides(cfg, args.overrides)
+    cfg = resolve_config(cfg, [*profile_overrides, *args.overrides]) if resolve else apply_overrides(cfg, args.overrides)
     _check_data(cfg, where)
     return cfg
 

@@ -98,6 +98,9 @@ class DemoProfile:
         experiment: the training settings; its ``data`` is a placeholder that
             :meth:`config_for` replaces.
         scenes: changes to both domains' presets (:class:`SceneChange`; none by default).
+        overrides: ``--set``-style ``key=value`` settings of this profile that the task
+            settings would otherwise replace (e.g. ST3D's thresholds): applied after the task
+            settings and before the user's ``--set`` (:meth:`resolved`).
     """
 
     name: str
@@ -108,11 +111,16 @@ class DemoProfile:
     task: str = "waymo_like->kitti_like"
     sim_seed: int = 0
     scenes: SceneChange = SceneChange()
+    overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        from wlst.config import check_int, check_number
+        from wlst.config import apply_overrides, check_int, check_number
         from wlst.sim.presets import task_by_name
 
+        try:
+            apply_overrides(self.experiment, list(self.overrides))
+        except ConfigError as e:
+            raise FieldError(type(self).__name__, "overrides", str(e)) from None
         check_int(self, "source_frames", 1)
         check_int(self, "target_frames", 2)
         check_number(self, "target_val_fraction", 0, 1, lo_open=True, hi_open=True)
@@ -140,6 +148,15 @@ class DemoProfile:
         return ring_view_detector(replace(self.experiment, data=demo_data_config(self.task, out), task=self.task,
                                           task_settings=PAPER_TASKS.get(self.task, self.experiment.task_settings),
                                           task_table=None))
+
+
+    def resolved(self, out: str | Path, overrides: Sequence[str] = ()) -> ExperimentConfig:
+        """The run config of this profile with data under ``out/data``: :meth:`config_for`,
+        the task's settings, this profile's :attr:`overrides`, then ``overrides`` (the
+        user's ``--set``)."""
+        from wlst.selftrain.task_config import resolve_config
+
+        return resolve_config(self.config_for(out), [*self.overrides, *overrides])
 
 
 #: The paper task each simulated task stands for (its ``ExperimentConfig.task_settings``).
@@ -302,16 +319,15 @@ def run_demo(profile: DemoProfile, out: str | Path, resume: bool = False, overri
 
     from wlst.selftrain.framework import Experiment
     from wlst.selftrain.run_dir import RunDir
-    from wlst.selftrain.task_config import resolve_config
     from wlst.train import distributed as D
 
-    cfg = resolve_config(profile.config_for(out), list(overrides))
+    cfg = profile.resolved(out, overrides)
     if cfg.task != profile.task:  # --set task=NAME: another simulated task
         try:
             profile = replace(profile, task=cfg.task)
         except FieldError as e:
             raise e.at("") from None
-        cfg = resolve_config(profile.config_for(out), list(overrides))
+        cfg = profile.resolved(out, overrides)
     if methods is not None:
         cfg = replace(cfg, methods=tuple(methods))
     run = RunDir(out)
