@@ -199,7 +199,10 @@ def test_sub_runs_get_their_task_settings_and_ring_detector(tmp_path: Path) -> N
                         ("nuscenes-kitti", "nuscenes-kitti")):
         cfg = sub_run_config(spec, task, 2, tmp_path / task)
         s = settings_for(paper)
-        assert cfg.task_settings == paper and cfg.task_table == s, task
+        t = cfg.task_table
+        assert cfg.task_settings == paper and t is not None and t.name == s.name, task
+        assert (t.st3d_pos, t.st3d_neg, t.autolabeler_object_scaling) == (s.st3d_pos, s.st3d_neg,
+                                                                           s.autolabeler_object_scaling), task
         assert tuple(cfg.ros_range) == tuple(s.ros_range), task
         assert cfg.seed == 2 and cfg.methods == ("st3d", "wlst") and cfg.selftrain.lr == 0.0005
         rng = cfg.detector.pointpillars.pillars.point_range

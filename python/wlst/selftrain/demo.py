@@ -43,7 +43,8 @@ from wlst.selftrain.methods import (
     ring_view_detector,
 )
 
-__all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "TINY", "SceneChange", "demo_data_config",
+__all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "QUICK_THRESHOLDS", "TINY", "SceneChange",
+           "demo_data_config",
            "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
@@ -114,11 +115,13 @@ class DemoProfile:
     overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        from wlst.config import apply_overrides, check_int, check_number
+        from wlst.config import check_int, check_number
+        from wlst.selftrain.task_config import resolve_config
         from wlst.sim.presets import task_by_name
 
         try:
-            apply_overrides(self.experiment, list(self.overrides))
+            resolve_config(replace(self.experiment, task_settings=PAPER_TASKS.get(self.task, self.experiment.task_settings),
+                                   task_table=None), list(self.overrides))
         except ConfigError as e:
             raise FieldError(type(self).__name__, "overrides", str(e)) from None
         check_int(self, "source_frames", 1)
@@ -215,22 +218,37 @@ TINY = DemoProfile(
 #: 0.32 m pillars, 0.64 of the ``small`` preset's cells).
 QUICK_RANGE = (0.0, -20.48, -2.0, 40.96, 20.48, 4.0)
 
-#: ``wlst demo --quick``: the comparison in about five minutes of two idle cores. It trades
-#: realism and range for learnable models in that time: busier streets in both domains
-#: (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of 3),
-#: labels and detector out to about 41-46 m (the ``small`` detector over the front 40.96 m x
-#: +-20.48 m), 60 source frames, 90 target frames (60 weakly labelled + 30 for evaluation),
-#: 6 pre-training epochs, the autolabeler at 256 points (3 + 8 epochs), one self-training
-#: round of two epochs.
+#: The quick profile's pseudo-label score thresholds: its detector, trained for 240 steps,
+#: scores its best boxes 0.5-0.65 (the default profile's 1,000-step detector: up to 0.78), so
+#: the paper's 0.6 keeps almost nothing (measured: 6 of the ROS detector's boxes on 60 target
+#: frames) and the re-trained detector collapses to no detection. Every positive threshold of
+#: the self-training methods is 0.4 and every negative 0.15 here (WLST's ``t_score``, ST3D's
+#: and ST3D++'s triplet thresholds); the other profiles keep the paper's and the releases'.
+QUICK_THRESHOLDS: tuple[str, ...] = (
+    "consistency.t_score=0.4",
+    "st3d.pos_thresh=0.4", "st3d.neg_thresh=0.15",
+    "task_table.st3dpp_ros.criterion.pos_thresh=0.4", "task_table.st3dpp_ros.criterion.neg_thresh=0.15",
+    "task_table.st3dpp_sn.criterion.pos_thresh=0.4", "task_table.st3dpp_sn.criterion.neg_thresh=0.15",
+)
+
+#: ``wlst demo --quick``: the comparison in a few minutes of two idle cores. It trades realism,
+#: range and the paper's thresholds for learnable models in that time: busier streets in both
+#: domains (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of
+#: 3), labels and detector out to about 41-46 m (the ``small`` detector over the front
+#: 40.96 m x +-20.48 m), 60 source frames, 90 target frames (60 weakly labelled + 30 for
+#: evaluation), 8 pre-training epochs (240 steps), the autolabeler at 256 points (3 + 8 epochs
+#: in batches of 16), one self-training round of two epochs, and the score thresholds of
+#: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
     name="quick", source_frames=60, target_frames=90, target_val_fraction=1 / 3,
     scenes=SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=46.0),
+    overrides=QUICK_THRESHOLDS,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=DetectorChoice(pointpillars=replace(PointPillarsConfig.small(),
                                                      pillars=PillarConfig(point_range=QUICK_RANGE))),
-        pretrain=DetectorSchedule(epochs=6, batch_size=2),
-        autolabeler=_autolabeler(256, 3, 8, 64),
+        pretrain=DetectorSchedule(epochs=8, batch_size=2),
+        autolabeler=_autolabeler(256, 3, 8, 16),
         selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=2, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
