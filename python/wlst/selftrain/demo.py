@@ -237,7 +237,7 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: 3), labels and detector out to about 41-46 m (the ``small`` detector over the front
 #: 40.96 m x +-20.48 m), 60 source frames, 90 target frames (60 weakly labelled + 30 for
 #: evaluation), 8 pre-training epochs (240 steps), the autolabeler at 256 points (3 + 8 epochs
-#: in batches of 16), one self-training round of two epochs, and the score thresholds of
+#: in batches of 16), two self-training epochs (WLST: two rounds of one), and the thresholds of
 #: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
     name="quick", source_frames=60, target_frames=90, target_val_fraction=1 / 3,
