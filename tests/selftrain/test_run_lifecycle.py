@@ -174,7 +174,7 @@ def test_checkpoint_of_another_model_is_one_line(tmp_path: Path, tiny_root: Path
     ck = out / "checkpoints" / "detector_ros" / "last.safetensors"
     save_checkpoint(ck, DetectorChoice(arch="centerpillars").build().state_dict())
     RunDir(out).mark_done("pretrain/ros", seconds=1.0)
-    code, _, err = _run(["compare", "--out", str(out), "--resume", "--methods", "source_only", "--jobs", "1",
+    code, _, err = _run(["compare", "--out", str(out), "--resume", "--methods", "source_only_ros", "--jobs", "1",
                          "--quiet"], capsys)
     assert code == 2 and err.count("\n") == 0 and err.startswith("wlst: error:")
     assert str(ck) in err and "not a checkpoint of this run's detector" in err

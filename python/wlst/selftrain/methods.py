@@ -149,7 +149,6 @@ def _methods() -> dict[str, MethodConfig]:
         # Source Only "directly evaluates the source domain pre-trained model" (the paper; the
         # ST3D papers' Source Only rows have no ROS): ROS is where the self-training starts
         "source_only": MethodConfig("source_only", "plain", "none"),
-        "source_only_ros": MethodConfig("source_only_ros", "ros", "none"),
         "sn": MethodConfig("sn", "sn", "none"),
         "st3d": MethodConfig("st3d", "ros", "st3d"),
         "st3d_sn": MethodConfig("st3d_sn", "sn", "st3d"),
@@ -164,6 +163,7 @@ def _methods() -> dict[str, MethodConfig]:
     out["wlst_fgr"] = MethodConfig("wlst_fgr", "ros", "wlst", autolabeler_kind="fgr")
     out["st3dpp"] = MethodConfig("st3dpp", "ros", "st3dpp")
     out["st3dpp_sn"] = MethodConfig("st3dpp_sn", "sn", "st3dpp")
+    out["source_only_ros"] = MethodConfig("source_only_ros", "ros", "none")
     return out
 
 
