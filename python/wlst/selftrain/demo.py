@@ -44,8 +44,7 @@ from wlst.selftrain.methods import (
 )
 
 __all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "QUICK_THRESHOLDS", "TINY", "SceneChange",
-           "demo_data_config",
-           "run_demo", "simulate_task"]
+           "demo_data_config", "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
 
@@ -116,14 +115,8 @@ class DemoProfile:
 
     def __post_init__(self) -> None:
         from wlst.config import check_int, check_number
-        from wlst.selftrain.task_config import resolve_config
         from wlst.sim.presets import task_by_name
 
-        try:
-            resolve_config(replace(self.experiment, task_settings=PAPER_TASKS.get(self.task, self.experiment.task_settings),
-                                   task_table=None), list(self.overrides))
-        except ConfigError as e:
-            raise FieldError(type(self).__name__, "overrides", str(e)) from None
         check_int(self, "source_frames", 1)
         check_int(self, "target_frames", 2)
         check_number(self, "target_val_fraction", 0, 1, lo_open=True, hi_open=True)
@@ -132,6 +125,11 @@ class DemoProfile:
             task_by_name(self.task)
         except ConfigError as e:
             raise FieldError(type(self).__name__, "task", str(e)) from None
+        if self.overrides:  # a bad key fails here, not when a run starts
+            try:
+                self.resolved(".")
+            except ConfigError as e:
+                raise FieldError(type(self).__name__, "overrides", str(e)) from None
 
     def sim_task(self) -> Any:
         """The simulated task (a :class:`~wlst.sim.config.TaskConfig`) with :attr:`scenes`
@@ -151,7 +149,6 @@ class DemoProfile:
         return ring_view_detector(replace(self.experiment, data=demo_data_config(self.task, out), task=self.task,
                                           task_settings=PAPER_TASKS.get(self.task, self.experiment.task_settings),
                                           task_table=None))
-
 
     def resolved(self, out: str | Path, overrides: Sequence[str] = ()) -> ExperimentConfig:
         """The run config of this profile with data under ``out/data``: :meth:`config_for`,
