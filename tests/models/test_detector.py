@@ -154,6 +154,33 @@ def test_backbone_pads_to_stride():
 
 # --- box coding -------------------------------------------------------------------------------
 
+def test_anchor_head_equals_its_four_convolutions():
+    """The head's one linear map over channels-last features gives what its four 1x1
+    convolutions give, in (row y, column x, anchor) order, and gradients reach all four."""
+    from wlst.models.detector.config import AnchorHeadConfig
+    from wlst.models.detector.pointpillars import AnchorHead
+
+    torch.manual_seed(0)
+    head = AnchorHead(AnchorHeadConfig(), 24)
+    for c in (head.conv_cls, head.conv_box, head.conv_dir, head.conv_iou):
+        torch.nn.init.normal_(c.weight)
+        torch.nn.init.normal_(c.bias)
+    x = torch.randn(2, 24, 5, 7)
+    for inp in (x, x.contiguous(memory_format=torch.channels_last)):
+        cls, box, d, iou = head(inp)
+        b, a, nb = 2, head.num_anchors, head.cfg.num_dir_bins
+        want = [torch.nn.functional.conv2d(x, c.weight, c.bias).permute(0, 2, 3, 1)
+                for c in (head.conv_cls, head.conv_box, head.conv_dir, head.conv_iou)]
+        torch.testing.assert_close(cls, want[0].reshape(b, -1), rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(box, want[1].reshape(b, -1, 7), rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(d, want[2].reshape(b, -1, nb), rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(iou, want[3].reshape(b, -1), rtol=1e-5, atol=1e-5)
+        assert cls.shape == (b, 5 * 7 * a)
+    (cls.sum() + box.sum() + d.sum() + iou.sum()).backward()
+    assert all(c.weight.grad is not None and c.weight.grad.abs().sum() > 0
+               for c in (head.conv_cls, head.conv_box, head.conv_dir, head.conv_iou))
+
+
 def test_residual_round_trip_and_direction():
     rng = np.random.default_rng(1)
     n = 500

@@ -68,3 +68,20 @@ def test_profile_overrides_come_after_the_task_settings(tmp_path: Path) -> None:
     assert prof.resolved(tmp_path, ["st3d.pos_thresh=0.5"]).st3d.pos_thresh == 0.5
     with pytest.raises(FieldError, match="overrides"):
         replace(TINY, overrides=("st3d.no_such_key=1",))
+
+
+def test_ring_range_sets_the_ring_target_detector(tmp_path: Path) -> None:
+    """A ring-view target gets the profile's ``ring_range`` (quick: the 51.2 m square, a
+    160 x 160 grid), the paper's square without one; a front target keeps the front range."""
+    from wlst.models.detector.config import PAPER_RANGE
+    from wlst.selftrain.demo import DEFAULT, QUICK_RANGE, QUICK_RING_RANGE
+
+    ring = replace(QUICK, task="waymo_like->nuscenes_like").resolved(tmp_path)
+    assert ring.data.target_protocol == "ring"
+    assert ring.detector.pointpillars.pillars.point_range == QUICK_RING_RANGE
+    assert ring.detector.pointpillars.pillars.grid_size == (160, 160)
+    assert QUICK.resolved(tmp_path).detector.pointpillars.pillars.point_range == QUICK_RANGE
+    paper = replace(DEFAULT, task="waymo_like->nuscenes_like").resolved(tmp_path)
+    assert paper.detector.pointpillars.pillars.point_range == PAPER_RANGE
+    with pytest.raises(FieldError, match="ring_range"):
+        replace(QUICK, ring_range=(0.0, 1.0))  # type: ignore[arg-type]

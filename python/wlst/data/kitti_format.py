@@ -84,6 +84,10 @@ def read_points_bin(path: str | Path, num_features: int) -> npt.NDArray[np.float
     except (OSError, ValueError) as e:
         raise DataFormatError(path, f"cannot read point cloud: {getattr(e, 'strerror', None) or e}") from None
     xyz = pts[:, :3]
+    # fast path: the two reductions propagate NaN and see any infinity, so a frame within
+    # +-MAX_POINT_COORDINATE passes without the per-point checks below
+    if n == 0 or (-MAX_POINT_COORDINATE <= xyz.min() and xyz.max() <= MAX_POINT_COORDINATE):
+        return pts.astype(np.float32, copy=False)
     if not np.isfinite(xyz).all():
         bad = int(np.flatnonzero(~np.isfinite(xyz).all(1))[0])
         raise DataFormatError(path, f"point {bad} has a NaN or infinite coordinate")

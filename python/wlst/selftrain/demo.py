@@ -101,6 +101,9 @@ class DemoProfile:
         overrides: ``--set``-style ``key=value`` settings of this profile that the task
             settings would otherwise replace (e.g. ST3D's thresholds): applied after the task
             settings and before the user's ``--set`` (:meth:`resolved`).
+        ring_range: the detector's ``point_range`` (metres, LiDAR frame) when the target is
+            scored ring-view (:func:`~wlst.selftrain.methods.ring_view_detector`); None: the
+            paper's [-75.2, 75.2] m square.
     """
 
     name: str
@@ -112,15 +115,17 @@ class DemoProfile:
     sim_seed: int = 0
     scenes: SceneChange = SceneChange()
     overrides: tuple[str, ...] = ()
+    ring_range: tuple[float, float, float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        from wlst.config import check_int, check_number
+        from wlst.config import check_int, check_number, check_numbers
         from wlst.sim.presets import task_by_name
 
         check_int(self, "source_frames", 1)
         check_int(self, "target_frames", 2)
         check_number(self, "target_val_fraction", 0, 1, lo_open=True, hi_open=True)
         check_int(self, "sim_seed", 0, 2**32 - 2)
+        check_numbers(self, "ring_range", size=6, optional=True)
         try:
             task_by_name(self.task)
         except ConfigError as e:
@@ -148,7 +153,7 @@ class DemoProfile:
         applied: :func:`~wlst.selftrain.task_config.resolve_config` does)."""
         return ring_view_detector(replace(self.experiment, data=demo_data_config(self.task, out), task=self.task,
                                           task_settings=PAPER_TASKS.get(self.task, self.experiment.task_settings),
-                                          task_table=None))
+                                          task_table=None), self.ring_range)
 
     def resolved(self, out: str | Path, overrides: Sequence[str] = ()) -> ExperimentConfig:
         """The run config of this profile with data under ``out/data``: :meth:`config_for`,
@@ -215,6 +220,11 @@ TINY = DemoProfile(
 #: 0.32 m pillars, 0.64 of the ``small`` preset's cells).
 QUICK_RANGE = (0.0, -20.48, -2.0, 40.96, 20.48, 4.0)
 
+#: The quick profile's detector range on a ring-view target (Waymo -> nuScenes): the
+#: 51.2 m x 51.2 m square around the car (a 160 x 160 grid of 0.32 m pillars, 1.56 x the
+#: front grid of :data:`QUICK_RANGE`, instead of the paper's 150.4 m square, 13.5 x).
+QUICK_RING_RANGE = (-25.6, -25.6, -2.0, 25.6, 25.6, 4.0)
+
 #: The quick profile's pseudo-label score thresholds: its detector, trained for 240 steps,
 #: scores its best boxes 0.5-0.65 (the default profile's 1,000-step detector: up to 0.78), so
 #: the paper's 0.6 keeps almost nothing (measured: 6 of the ROS detector's boxes on 60 target
@@ -232,14 +242,15 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: range and the paper's thresholds for learnable models in that time: busier streets in both
 #: domains (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of
 #: 3), labels and detector out to about 41-46 m (the ``small`` detector over the front
-#: 40.96 m x +-20.48 m), 60 source frames, 90 target frames (60 weakly labelled + 30 for
-#: evaluation), 8 pre-training epochs (240 steps), the autolabeler at 256 points (3 + 8 epochs
-#: in batches of 16), two self-training epochs (WLST: two rounds of one), and the thresholds of
+#: 40.96 m x +-20.48 m; on a ring-view target the 51.2 m square around the car), 60 source
+#: frames, 90 target frames (60 weakly labelled + 30 for evaluation), 8 pre-training epochs
+#: (240 steps), the autolabeler at 256 points (3 + 8 epochs in batches of 16), two
+#: self-training epochs (WLST: two rounds of one), and the thresholds of
 #: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
     name="quick", source_frames=60, target_frames=90, target_val_fraction=1 / 3,
     scenes=SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=46.0),
-    overrides=QUICK_THRESHOLDS,
+    overrides=QUICK_THRESHOLDS, ring_range=QUICK_RING_RANGE,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=DetectorChoice(pointpillars=replace(PointPillarsConfig.small(),

@@ -535,13 +535,15 @@ class ExperimentConfig:
         return ConsistencyFusionConfig.released() if m.fusion_preset == "released" else self.consistency
 
 
-def ring_view_detector(cfg: ExperimentConfig) -> ExperimentConfig:
+def ring_view_detector(cfg: ExperimentConfig,
+                       point_range: tuple[float, float, float, float, float, float] | None = None) -> ExperimentConfig:
     """``cfg`` with a 360-degree detector when its target is scored ring-view
     (``data.target_protocol == "ring"``) and its detector sees only the front (``x_min >= 0``,
-    e.g. the ``small`` presets): the same networks and pillar size over the paper's range
-    (:data:`~wlst.models.detector.config.PAPER_RANGE`, [-75.2, 75.2] m in x and y, [-2, 4] m
-    in z). Otherwise ``cfg`` unchanged. (A ring target's ground truth surrounds the car, and
-    ``ring_eval`` scores the detector's whole range.)"""
+    e.g. the ``small`` presets): the same networks and pillar size over ``point_range``
+    (``(x_min, y_min, z_min, x_max, y_max, z_max)`` metres, LiDAR frame; default the paper's
+    range :data:`~wlst.models.detector.config.PAPER_RANGE`, [-75.2, 75.2] m in x and y,
+    [-2, 4] m in z). Otherwise ``cfg`` unchanged. (A ring target's ground truth surrounds the
+    car, and ``ring_eval`` scores the detector's whole range.)"""
     from dataclasses import replace
 
     from wlst.models.detector.config import PAPER_RANGE
@@ -549,8 +551,9 @@ def ring_view_detector(cfg: ExperimentConfig) -> ExperimentConfig:
     d = cfg.detector
     if cfg.data.target_protocol != "ring" or d.arch == "openpcdet" or d.point_range[0] < 0:
         return cfg
+    rng = PAPER_RANGE if point_range is None else tuple(float(v) for v in point_range)
 
     def widen(m: Any) -> Any:
-        return replace(m, pillars=replace(m.pillars, point_range=PAPER_RANGE))
+        return replace(m, pillars=replace(m.pillars, point_range=rng))
 
     return replace(cfg, detector=replace(d, pointpillars=widen(d.pointpillars), centerpillars=widen(d.centerpillars)))

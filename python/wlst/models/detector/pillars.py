@@ -33,7 +33,9 @@ class PillarEncoder(nn.Module):
     """Points -> BEV pseudo-image.
 
     Input: per frame a (N_i, C) float32 tensor (unified LiDAR frame). Output:
-    ``(B, out_channels, ny, nx)`` with ``(nx, ny) = cfg.grid_size``; cell ``[:, :, j, i]``
+    ``(B, out_channels, ny, nx)`` with ``(nx, ny) = cfg.grid_size``, in channels-last memory
+    layout (the layout the CPU convolutions run fastest in; measured 1.2x on a training step of
+    the ``small`` preset together with the fused head, ``benches/bench_detector.py``); cell ``[:, :, j, i]``
     covers ``x in [x_min + i sx, x_min + (i+1) sx)``, ``y in [y_min + j sy, ...)``.
     """
 
@@ -78,7 +80,7 @@ class PillarEncoder(nn.Module):
         bsz = len(points)
         canvas = pts.new_zeros(bsz * n_cells, self.cfg.out_channels)
         if len(key) == 0:
-            return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2).contiguous()
+            return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2)
         uniq, inv = torch.unique(key, return_inverse=True)
         npil = len(uniq)
         count = torch.zeros(npil, device=dev).index_add_(0, inv, torch.ones_like(inv, dtype=torch.float32))
@@ -91,7 +93,7 @@ class PillarEncoder(nn.Module):
         pooled = h.new_zeros(npil, h.shape[1]).scatter_reduce(
             0, inv[:, None].expand_as(h), h, reduce="amax", include_self=False)
         canvas = canvas.index_copy(0, uniq, pooled.to(canvas.dtype))
-        return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2).contiguous()
+        return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2)
 
 
 def _conv_bn(cin: int, cout: int, stride: int = 1) -> list[nn.Module]:

@@ -134,13 +134,19 @@ class AnchorHead(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B, C, H, W) -> cls (B, K), box (B, K, 7), dir (B, K, bins), iou (B, K), K = H W A,
-        ordered (row y, column x, anchor)."""
+        ordered (row y, column x, anchor).
+
+        The four 1x1 convolutions run as one linear map over the channels-last features (one
+        matrix product instead of four im2col convolutions; the parameters stay the four
+        convolutions')."""
         b = x.shape[0]
-        cls = self.conv_cls(x).permute(0, 2, 3, 1).reshape(b, -1)
-        box = self.conv_box(x).permute(0, 2, 3, 1).reshape(b, -1, 7)
-        d = self.conv_dir(x).permute(0, 2, 3, 1).reshape(b, -1, self.cfg.num_dir_bins)
-        iou = self.conv_iou(x).permute(0, 2, 3, 1).reshape(b, -1)
-        return cls, box, d, iou
+        convs = (self.conv_cls, self.conv_box, self.conv_dir, self.conv_iou)
+        weight = torch.cat([c.weight for c in convs]).flatten(1)
+        bias = torch.cat([c.bias for c in convs if c.bias is not None])
+        y = nn.functional.linear(x.permute(0, 2, 3, 1), weight, bias)
+        a, bins = self.num_anchors, self.cfg.num_dir_bins
+        cls, box, d, iou = y.split([a, 7 * a, bins * a, a], dim=3)
+        return cls.reshape(b, -1), box.reshape(b, -1, 7), d.reshape(b, -1, bins), iou.reshape(b, -1)
 
 
 class PointPillars(nn.Module):
