@@ -7,6 +7,9 @@ with the point count of a kitti_like front-camera scan (~17k points, 12 cars).
 
     python benches/bench_detector.py [--steps 6] [--threads 1]
 
+The ``small`` preset also runs in the layout it had before its head became one linear map
+over channels-last features (the canvas made contiguous NCHW, four 1x1 convolutions).
+
 Prints one line per variant: train frames/s (forward + backward + AdamW step, batch 2) and
 inference frames/s (predict, batch 4), medians over the timed steps.
 """
@@ -52,6 +55,21 @@ def scan(rng: np.random.Generator, i: int) -> Frame:
     return Frame(str(i), "sim", pts, arr, np.array(["Car"] * 12), np.zeros(12, np.int32))
 
 
+class NCHWFourConvs(PointPillars):
+    """The layout before the channels-last head: the canvas made contiguous (NCHW) and the
+    head's four 1x1 convolutions run one by one (same parameters, same outputs)."""
+
+    def _raw(self, batch):  # type: ignore[no-untyped-def]
+        feat = self.backbone(self.encoder(batch.points).contiguous())
+        h, b = self.head, feat.shape[0]
+        cls = h.conv_cls(feat).permute(0, 2, 3, 1).reshape(b, -1).float()
+        box = h.conv_box(feat).permute(0, 2, 3, 1).reshape(b, -1, 7).float()
+        d = h.conv_dir(feat).permute(0, 2, 3, 1).reshape(b, -1, h.cfg.num_dir_bins).float()
+        iou = h.conv_iou(feat).permute(0, 2, 3, 1).reshape(b, -1).float()
+        anchors = torch.from_numpy(self.anchors(feat.shape[2], feat.shape[3])).to(dtype=torch.float32)
+        return cls, box, d, iou, anchors
+
+
 def bench(name: str, model: torch.nn.Module, frames: list[Frame], steps: int, bf16: bool) -> None:
     opt = torch.optim.AdamW(model.parameters(), 1e-3)
     model.train()
@@ -94,6 +112,8 @@ def main() -> None:
                       pillars=replace(small.pillars, out_channels=64))
     torch.manual_seed(0)
     bench("wlst PointPillars small, float32", PointPillars(small), frames, args.steps, False)
+    torch.manual_seed(0)
+    bench("  same, NCHW canvas + four head convs (before)", NCHWFourConvs(small), frames, args.steps, False)
     bench("wlst PointPillars small, bf16", PointPillars(small), frames, args.steps, True)
     bench("wlst CenterPillars small, bf16", CenterPillars(CenterPillarsConfig.small()), frames, args.steps, True)
     bench("peer: classic PointPillars layout, float32", PointPillars(classic), frames, max(args.steps // 3, 2), False)

@@ -132,6 +132,60 @@ def test_bootstrap_deterministic_and_shrinks_with_frames() -> None:
         bootstrap_kitti_ap(gt, pred, resamples=1)
 
 
+def _ring_set(n_frames: int, seed: int) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Per frame 5 cars around the origin; each found (shifted 0-0.4 m) with probability 0.7,
+    plus one scored false positive."""
+    rng = np.random.default_rng(seed)
+    gts, dets, scores = [], [], []
+    for _ in range(n_frames):
+        ang = rng.uniform(-np.pi, np.pi, 5)
+        r = rng.uniform(5, 40, 5)
+        g = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros(5), np.full(5, 4.2), np.full(5, 1.8),
+                      np.full(5, 1.6), rng.uniform(-np.pi, np.pi, 5)], 1)
+        hit = rng.random(5) < 0.7
+        d = g[hit].copy()
+        d[:, 0] += rng.uniform(0, 0.4, len(d))
+        d = np.concatenate([d, [[0.0, 30.0, 0.0, 4.0, 1.8, 1.6, 0.0]]])
+        gts.append(g)
+        dets.append(d)
+        scores.append(np.concatenate([rng.normal(0.6, 0.2, int(hit.sum())), rng.normal(0.45, 0.2, 1)]))
+    return gts, dets, scores
+
+
+def test_ring_bootstrap_and_its_file(tmp_path: Path) -> None:
+    """The ring bootstrap scores the whole set as ring_eval does, resamples deterministically,
+    shrinks with more frames; its evaluation file round-trips and a damaged one is refused."""
+    from wlst.errors import DataFormatError
+    from wlst.eval import ring_eval
+    from wlst.selftrain.benchmark_stats import bootstrap_ring_ap
+    from wlst.selftrain.evaluation import read_ring_results, write_ring_results
+
+    gts, dets, scores = _ring_set(20, 1)
+    a = bootstrap_ring_ap(gts, dets, scores, resamples=60, seed=3)
+    assert a == bootstrap_ring_ap(gts, dets, scores, resamples=60, seed=3)
+    full = ring_eval(gts, dets, scores, iou=0.7)
+    assert a["3d"]["ap"] == pytest.approx(full.get(0.7, "3d", "all"))
+    assert a["bev"]["ap"] == pytest.approx(full.get(0.7, "bev", "all"))
+    assert 10 < a["3d"]["ap"] < 95 and a["3d"]["std"] > 0.5
+    idx = np.random.default_rng(3).integers(0, 20, 20)  # the first resample, by hand
+    first = ring_eval([gts[i] for i in idx], [dets[i] for i in idx], [scores[i] for i in idx], iou=0.7)
+    assert abs(first.get(0.7, "3d", "all") - a["3d"]["mean"]) < 4 * a["3d"]["std"]
+    big = bootstrap_ring_ap(*_ring_set(80, 2), resamples=60, seed=3)
+    assert big["3d"]["std"] < 0.75 * a["3d"]["std"]
+    with pytest.raises(ValueError, match="resamples"):
+        bootstrap_ring_ap(gts, dets, scores, resamples=1)
+    dets[4] = np.zeros((0, 7))  # a frame without detections survives the round trip
+    scores[4] = np.zeros(0)
+    p = write_ring_results(tmp_path / "ring_eval.npz", [f"{i:06d}" for i in range(20)], gts, dets, scores)
+    ids, g2, d2, s2 = read_ring_results(p)
+    assert ids[3] == "000003" and len(d2[4]) == 0
+    for x, y in ((gts, g2), (dets, d2), (scores, s2)):
+        assert all(np.array_equal(u, v) for u, v in zip(x, y)) and len(x) == len(y)
+    p.write_bytes(p.read_bytes()[:100])
+    with pytest.raises(DataFormatError, match="ring_eval.npz"):
+        read_ring_results(p)
+
+
 # -- aggregation of hand-written sub-runs ---------------------------------------------------
 def _write_run(root: Path, task: str, seed: int, aps: dict[str, tuple[float, float]], pl: dict[str, float]) -> None:
     run = run_dir_of(root, task, seed)

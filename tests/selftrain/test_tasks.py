@@ -108,6 +108,21 @@ def check_run(out: Path, res: dict[str, Any], methods: tuple[str, ...], ring: bo
             assert len(store.load(store.rounds()[0])) == n_train
         if not ring:
             assert len(list((out / "eval" / m / "round_000" / "data").glob("*.txt"))) == len(KITTI_VAL)
+        else:
+            check_ring_file(out, m, r)
+
+
+def check_ring_file(out: Path, method: str, r: dict[str, Any]) -> None:
+    """The ring-view evaluation's stored inputs re-score to the table's AP."""
+    from wlst.eval import ring_eval
+    from wlst.selftrain.evaluation import read_ring_results
+
+    last = sorted((out / "eval" / method).glob("round_*/ring_eval.npz"))[-1]
+    ids, gts, dets, scores = read_ring_results(last)
+    assert len(ids) == len(gts) == len(dets) == len(scores) > 0
+    again = ring_eval(gts, dets, scores, iou=0.7)
+    assert again.get(0.7, "bev", "all") == pytest.approx(r["ap_bev"], abs=1e-9)
+    assert again.get(0.7, "3d", "all") == pytest.approx(r["ap_3d"], abs=1e-9)
 
 
 REAL = [
@@ -177,5 +192,16 @@ def check_run_sim(out: Path, res: dict[str, Any], ring: bool, n_train: int) -> N
     assert res["protocol"]["columns"] == cols
     for m in ("source_only", "wlst"):
         assert list(res["methods"][m]["ap"]["iou_0.5"]["3d"]) == cols
+        if ring:
+            check_ring_file(out, m, res["methods"][m])
+    if ring:  # the benchmark's evaluation noise of a ring-view target comes from those files
+        from wlst.selftrain.benchmark import BenchmarkSpec, _bootstrap_run
+
+        spec = BenchmarkSpec(tasks=("waymo-nuscenes",), methods=("source_only", "wlst"), seeds=(0,), bootstrap=20)
+        boot = _bootstrap_run(out, spec.methods, spec)
+        for m in spec.methods:
+            assert boot[m]["ap_3d"]["ap"] == pytest.approx(res["methods"][m]["ap_3d"], abs=1e-9), m
+            assert boot[m]["frames"] > 0 and boot[m]["ap_bev"]["std"] >= 0
+        assert json.loads((out / "bootstrap.json").read_text())["wlst"]["key"]["dir"].endswith("ring_eval.npz")
     store = PseudoLabelStore(out / "pseudo_labels" / "wlst")
     assert len(store.load(store.rounds()[0])) == n_train

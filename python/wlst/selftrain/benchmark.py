@@ -22,9 +22,10 @@ the profile's; ``"both"`` — both are ``k``.
 
 Evaluation noise: for KITTI-protocol targets the stored detections of every method's final
 evaluation (``eval/<method>/round_<last>/data``) are re-scored on ``bootstrap`` resamples of
-the evaluation frames (:func:`~wlst.selftrain.benchmark_stats.bootstrap_kitti_ap`); the
-bootstrap std is reported beside each mean. Ring-view targets keep no per-frame files, so
-they get no bootstrap (``null``).
+the evaluation frames (:func:`~wlst.selftrain.benchmark_stats.bootstrap_kitti_ap`), those of
+a ring-view target from its ``eval/<method>/round_<last>/ring_eval.npz``
+(:func:`~wlst.selftrain.benchmark_stats.bootstrap_ring_ap`); the bootstrap std is reported
+beside each mean.
 """
 
 from __future__ import annotations
@@ -264,27 +265,44 @@ def _final_eval_dir(run: Path, method: str) -> Path | None:
     return rounds[-1] if rounds else None
 
 
+def _final_ring_file(run: Path, method: str) -> Path | None:
+    from wlst.selftrain.evaluation import RING_RESULTS
+
+    rounds = sorted((run / "eval" / method).glob(f"round_*/{RING_RESULTS}"))
+    return rounds[-1] if rounds else None
+
+
 def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> dict[str, Any]:
-    """Per method, the bootstrap of its final evaluation's KITTI files (None without files)."""
+    """Per method, the bootstrap of its final evaluation: the KITTI result files of a
+    KITTI-protocol target, the ``ring_eval.npz`` of a ring-view one (None without them)."""
     from wlst.config import save_json_atomic
-    from wlst.eval import read_image_set, read_kitti_label_dir, read_kitti_result_dir
-    from wlst.selftrain.benchmark_stats import bootstrap_kitti_ap
+    from wlst.selftrain.benchmark_stats import bootstrap_kitti_ap, bootstrap_ring_ap
+    from wlst.selftrain.evaluation import read_ring_results
     from wlst.selftrain.run_dir import RunDir
 
     if spec.bootstrap == 0:
         return {m: None for m in methods}
     cfg = RunDir(run).config()
-    if cfg["data"]["target_protocol"] != "kitti" or cfg["data"]["target_format"] != "kitti":
+    ring = cfg["data"]["target_protocol"] == "ring"
+    if not ring and cfg["data"]["target_format"] != "kitti":
         return {m: None for m in methods}
-    troot = Path(cfg["data"]["target_root"])
-    ids = read_image_set(troot / "ImageSets" / f"{cfg['data'].get('val_split', 'val')}.txt")
-    labels = read_kitti_label_dir(troot / "training" / "label_2", ids)
-    gt = [labels[i] for i in ids]
+    gt_and_ids: list[Any] = []
+
+    def kitti_gt() -> tuple[list[Any], list[str]]:
+        from wlst.eval import read_image_set, read_kitti_label_dir
+
+        if not gt_and_ids:
+            troot = Path(cfg["data"]["target_root"])
+            ids = read_image_set(troot / "ImageSets" / f"{cfg['data'].get('val_split', 'val')}.txt")
+            labels = read_kitti_label_dir(troot / "training" / "label_2", ids)
+            gt_and_ids.extend([[labels[i] for i in ids], ids])
+        return gt_and_ids[0], gt_and_ids[1]
+
     cache_path = run / "bootstrap.json"
     cache: dict[str, Any] = json.loads(cache_path.read_text()) if cache_path.exists() else {}
     out: dict[str, Any] = {}
     for m in methods:
-        d = _final_eval_dir(run, m)
+        d = _final_ring_file(run, m) if ring else _final_eval_dir(run, m)
         if d is None:
             out[m] = None
             continue
@@ -294,8 +312,15 @@ def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> di
         if hit is not None and hit.get("key") == key:
             out[m] = hit["result"]
             continue
-        pred = read_kitti_result_dir(d, ids)
-        b = bootstrap_kitti_ap(gt, [pred[i] for i in ids], spec.bootstrap, spec.bootstrap_seed)
+        if ring:
+            ids, gts, dets, scores = read_ring_results(d)
+            b = bootstrap_ring_ap(gts, dets, scores, spec.bootstrap, spec.bootstrap_seed)
+        else:
+            gt, ids = kitti_gt()
+            from wlst.eval import read_kitti_result_dir
+
+            pred = read_kitti_result_dir(d, ids)
+            b = bootstrap_kitti_ap(gt, [pred[i] for i in ids], spec.bootstrap, spec.bootstrap_seed)
         out[m] = {"frames": len(ids), "ap_bev": b["bev"], "ap_3d": b["3d"]}
         cache[m] = {"key": key, "result": out[m]}
         save_json_atomic(cache_path, cache)
@@ -303,11 +328,11 @@ def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> di
 
 
 def _fingerprint(d: Path) -> str:
-    """SHA-1 over the names and contents of the result files of ``d``."""
+    """SHA-1 over the names and contents of the result files of folder ``d`` (or of file ``d``)."""
     import hashlib
 
     h = hashlib.sha1()
-    for p in sorted(d.glob("*.txt")):
+    for p in sorted(d.glob("*.txt")) if d.is_dir() else [d]:
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["T975", "CarModerateScorer", "bootstrap_kitti_ap", "mean_std", "paired_difference", "t975"]
+__all__ = ["T975", "CarModerateScorer", "bootstrap_kitti_ap", "bootstrap_ring_ap", "mean_std", "paired_difference", "t975"]
 
 #: ``t_{0.975, df}`` for df = 1..30 (Student's t, two-sided 95 %).
 T975: tuple[float, ...] = (
@@ -161,6 +161,41 @@ def bootstrap_kitti_ap(gt: Sequence[Any], pred: Sequence[Any], resamples: int = 
     full = scorer.score(np.arange(n))
     rng = np.random.default_rng(seed)
     draws = [scorer.score(rng.integers(0, n, n)) for _ in range(resamples)]
+    return {m: {"ap": full[m], "std": float(np.std([d[m] for d in draws], ddof=1)),
+                "mean": float(np.mean([d[m] for d in draws]))} for m in metrics}
+
+
+def bootstrap_ring_ap(gts: Sequence[Any], dets: Sequence[Any], scores: Sequence[Any], resamples: int = 200,
+                      seed: int = 0, metrics: tuple[str, ...] = ("bev", "3d")) -> dict[str, dict[str, float]]:
+    """The evaluation noise of a ring-view target's Car AP R40 @0.7 (whole ring): as
+    :func:`bootstrap_kitti_ap`, each resample scored by :func:`wlst.eval.ring_eval` on the
+    drawn frames.
+
+    Args:
+        gts / dets / scores: per evaluation frame, the (M_f, 7) ground truth, (N_f, 7)
+            detections and (N_f,) scores that were scored
+            (:func:`~wlst.selftrain.evaluation.read_ring_results`).
+        resamples / seed / metrics: as :func:`bootstrap_kitti_ap`.
+
+    Returns:
+        ``{metric: {"ap", "std", "mean"}}`` in percent, as :func:`bootstrap_kitti_ap`.
+    """
+    from wlst.eval import ring_eval
+
+    n = len(gts)
+    if n != len(dets) or n != len(scores) or n == 0:
+        raise ValueError(f"bootstrap_ring_ap: {n} ground-truth frames, {len(dets)} prediction frames, "
+                         f"{len(scores)} score frames")
+    if resamples < 2:
+        raise ValueError(f"bootstrap_ring_ap: resamples must be >= 2, got {resamples}")
+
+    def score(idx: np.ndarray) -> dict[str, float]:
+        r = ring_eval([gts[i] for i in idx], [dets[i] for i in idx], [scores[i] for i in idx], iou=0.7, range_bins=None)
+        return {m: r.get(0.7, m, "all") for m in ("bev", "3d")}
+
+    full = score(np.arange(n))
+    rng = np.random.default_rng(seed)
+    draws = [score(rng.integers(0, n, n)) for _ in range(resamples)]
     return {m: {"ap": full[m], "std": float(np.std([d[m] for d in draws], ddof=1)),
                 "mean": float(np.mean([d[m] for d in draws]))} for m in metrics}
 

@@ -33,7 +33,8 @@ from wlst.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from wlst.selftrain.methods import ExperimentConfig
 
-__all__ = ["KITTI_COLUMNS", "RING_COLUMNS", "TargetScore", "eval_range", "evaluate_on_target", "protocol_text"]
+__all__ = ["KITTI_COLUMNS", "RING_COLUMNS", "TargetScore", "eval_range", "evaluate_on_target", "protocol_text",
+           "ring_eval_inputs"]
 
 Protocol = Literal["kitti", "ring"]
 
@@ -146,10 +147,11 @@ def _inside(boxes: np.ndarray, eval_range: Sequence[float] | None) -> np.ndarray
     return (boxes[:, 0] >= x0) & (boxes[:, 0] <= x1) & (boxes[:, 1] >= y0) & (boxes[:, 1] <= y1)
 
 
-def _ring_score(gt_frames: Sequence[Frame], pred_boxes: Sequence[np.ndarray], pred_scores: Sequence[np.ndarray],
-                eval_range: Sequence[float] | None) -> TargetScore:
-    from wlst.eval import ring_eval
-
+def ring_eval_inputs(gt_frames: Sequence[Frame], pred_boxes: Sequence[np.ndarray], pred_scores: Sequence[np.ndarray],
+                     eval_range: Sequence[float] | None) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """What a ring-view target's evaluation scores: per frame the Car ground truth (M_f, 7),
+    the detections (N_f, 7) and their scores (N_f,), each cut to ``eval_range``
+    (``(x_min, y_min, x_max, y_max)`` metres of BEV centre, unified LiDAR frame; None: all)."""
     if eval_range is not None and (len(eval_range) != 4 or not (eval_range[0] < eval_range[2] and eval_range[1] < eval_range[3])):
         raise InvalidInputError(f"evaluate_on_target: eval_range must be (x_min, y_min, x_max, y_max), got {eval_range!r}")
     gts, dets, scores = [], [], []
@@ -160,6 +162,14 @@ def _ring_score(gt_frames: Sequence[Frame], pred_boxes: Sequence[np.ndarray], pr
         keep = _inside(bb, eval_range)
         dets.append(bb[keep])
         scores.append(ss[keep])
+    return gts, dets, scores
+
+
+def _ring_score(gt_frames: Sequence[Frame], pred_boxes: Sequence[np.ndarray], pred_scores: Sequence[np.ndarray],
+                eval_range: Sequence[float] | None) -> TargetScore:
+    from wlst.eval import ring_eval
+
+    gts, dets, scores = ring_eval_inputs(gt_frames, pred_boxes, pred_scores, eval_range)
     r = ring_eval(gts, dets, scores, iou=(0.7, 0.5))
     detail = {iou: {m: {c: r.get(float(iou[4:]), m, c) for c in r.ranges} for m in ("bev", "3d")} for iou in DETAIL_IOUS}
     return TargetScore(detail["iou_0.7"]["bev"]["all"], detail["iou_0.7"]["3d"]["all"],

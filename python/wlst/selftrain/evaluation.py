@@ -11,8 +11,11 @@ as KITTI result files, its score recorded per method.
   has no detection), in the front camera's rectified frame, inside its field of view — the
   predictions the KITTI protocol scores. ``wlst evaluate --gt <target> --split val --pred
   DIR/eval/<method>/round_<kkk>/data`` re-scores them (equal to the table's AP up to the
-  4-decimal rounding of the files, when the run evaluates the whole split). Only
-  KITTI-protocol targets get files (ring-view targets are scored in the LiDAR frame).
+  4-decimal rounding of the files, when the run evaluates the whole split).
+* A ring-view target's evaluation (scored in the LiDAR frame) keeps instead exactly what
+  :func:`wlst.eval.ring_eval` scored, ``DIR/eval/<method>/round_<kkk>/ring_eval.npz``
+  (:func:`write_ring_results`, read back by :func:`read_ring_results`): per frame the Car
+  ground truth and the detections with their scores, cut to the detector's range.
 """
 
 from __future__ import annotations
@@ -31,9 +34,13 @@ from wlst.config import to_dict
 from wlst.data.frame import Frame
 from wlst.selftrain import keys
 from wlst.selftrain.context import RunContext
-from wlst.selftrain.evaluate import TargetScore, eval_range, evaluate_on_target
+from wlst.selftrain.evaluate import TargetScore, eval_range, evaluate_on_target, ring_eval_inputs
 
-__all__ = ["eval_range", "eval_step", "evaluate", "log_eval", "result_dir", "write_kitti_results"]
+__all__ = ["RING_RESULTS", "eval_range", "eval_step", "evaluate", "log_eval", "read_ring_results", "result_dir",
+           "write_kitti_results", "write_ring_results"]
+
+#: The file of a ring-view evaluation, beside the ``data`` folder of :func:`result_dir`.
+RING_RESULTS = "ring_eval.npz"
 
 _SCORE_FIELDS = tuple(TargetScore.__dataclass_fields__)
 
@@ -76,6 +83,48 @@ def write_kitti_results(out: Path, frames: Sequence[Frame], boxes: Sequence[np.n
     return _replace_dir(out, fill)
 
 
+def write_ring_results(path: Path, frame_ids: Sequence[str], gts: Sequence[np.ndarray], boxes: Sequence[np.ndarray],
+                       scores: Sequence[np.ndarray]) -> Path:
+    """Store one ring-view evaluation's inputs (:func:`~wlst.selftrain.evaluate.ring_eval_inputs`:
+    per frame (M_f, 7) Car ground truth, (N_f, 7) detections and (N_f,) scores, unified LiDAR
+    frame) as one ``.npz`` (no pickle), written atomically."""
+    import io
+
+    from wlst.atomic import atomic_write_bytes
+
+    def cat(arrs: Sequence[np.ndarray], width: int) -> np.ndarray:
+        return np.concatenate([np.asarray(a, np.float64).reshape(-1, width) for a in arrs]) if arrs else np.zeros((0, width))
+
+    buf = io.BytesIO()
+    np.savez(buf, frame_ids=np.array([str(f) for f in frame_ids]),
+             gt_boxes=cat(gts, 7), gt_count=np.array([len(g) for g in gts], np.int64),
+             det_boxes=cat(boxes, 7), det_scores=cat(scores, 1)[:, 0], det_count=np.array([len(b) for b in boxes], np.int64))
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def read_ring_results(path: Path) -> tuple[list[str], list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """The frame ids and per-frame ground truth, detections and scores of
+    :func:`write_ring_results`."""
+    import zipfile
+
+    from wlst.errors import DataFormatError
+
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+            ids = [str(x) for x in z["frame_ids"]]
+            gc, dc = z["gt_count"], z["det_count"]
+            g, d, s = z["gt_boxes"], z["det_boxes"], z["det_scores"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise DataFormatError(path, f"not a ring evaluation file: {e}") from None
+    if not (len(ids) == len(gc) == len(dc) and gc.sum() == len(g) and dc.sum() == len(d) == len(s)):
+        raise DataFormatError(path, "ring evaluation file: counts do not match the arrays")
+
+    def split(a: np.ndarray, c: np.ndarray) -> list[np.ndarray]:
+        return list(np.split(a, np.cumsum(c)[:-1])) if len(c) else []
+
+    return ids, split(g, gc), split(d, dc), split(s, dc)
+
+
 def evaluate(ctx: RunContext, model: torch.nn.Module) -> tuple[TargetScore, list[Any]]:
     """Score ``model`` on the target validation split (every rank gets the score and the
     gathered detections)."""
@@ -101,12 +150,23 @@ def eval_step(ctx: RunContext, key: str, ckpt: Path, files: Path | None = None,
         if ctx.main and files is not None and _kitti_files(ctx):
             write_kitti_results(files, ctx.data.target_val(), [d.boxes for d in dets], [d.scores for d in dets])
             out["kitti_results"] = os.path.relpath(files, ctx.run.root)
+        elif ctx.main and files is not None:
+            val = ctx.data.target_val()
+            inputs = ring_eval_inputs(val, [d.boxes for d in dets], [d.scores for d in dets], eval_range(ctx.cfg))
+            write_ring_results(files.parent / RING_RESULTS, [f.frame_id for f in val], *inputs)
+            out["ring_results"] = os.path.relpath(files.parent / RING_RESULTS, ctx.run.root)
         return out
 
     res = ctx.collective(key, fn)
     have = res.get("kitti_results")
     if ctx.main and files is not None and have and not files.is_dir():
         _copy_tree(ctx.run.root / have, files)
+    ring = res.get("ring_results")
+    if ctx.main and files is not None and ring and not (files.parent / RING_RESULTS).exists():
+        from wlst.atomic import atomic_write_bytes
+
+        files.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(files.parent / RING_RESULTS, (ctx.run.root / ring).read_bytes())
     return TargetScore(**{k: res[k] for k in _SCORE_FIELDS if k in res})
 
 
