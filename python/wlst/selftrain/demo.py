@@ -263,20 +263,19 @@ QUICK = DemoProfile(
     ),
 )
 
-#: ``wlst demo``: the comparison in about 25 minutes of two idle cores: the detector's
-#: ``small`` preset (two-stage, bf16 where the CPU has it), 6 pre-training epochs (600 steps on
-#: 200 source frames; the oracle 600 steps on the 200 weakly labelled target frames), the
-#: autolabeler at 256 points (3 segmentation + 9 box epochs), three self-training epochs per
-#: method (WLST: three rounds of one, ST3D: its interval of two) on 200 target frames, 100
-#: target frames for evaluation.
+#: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
+#: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
+#: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs), three
+#: self-training rounds of two epochs per method on 200 target frames, 100 target frames for
+#: evaluation.
 DEFAULT = DemoProfile(
-    name="default", source_frames=200, target_frames=300, target_val_fraction=1 / 3,
+    name="default", source_frames=250, target_frames=300, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=DetectorChoice(),
-        pretrain=DetectorSchedule(epochs=6, batch_size=2),
-        autolabeler=_autolabeler(256, 3, 9, 64),
-        selftrain=SelfTrainSchedule(epochs=3, update_every=1, batch_size=2, cda_epochs=(1, 2),
+        pretrain=DetectorSchedule(epochs=8, batch_size=2),
+        autolabeler=_autolabeler(256, 4, 12, 64),
+        selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=2, cda_epochs=(2, 4),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
     ),
