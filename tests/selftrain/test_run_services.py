@@ -82,7 +82,8 @@ def test_cli_run_writes_log_tensorboard_and_result_files(tiny_root: Path, tmp_pa
 
 def test_demo_task_waymo_to_nuscenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``wlst demo --task waymo-nuscenes``: the simulated ring-view target, scored over the whole
-    scan (no KITTI result files: the KITTI protocol does not apply)."""
+    scan (no KITTI result files: the KITTI protocol does not apply; the evaluation keeps what
+    ring_eval scored instead)."""
     out = tmp_path / "demo"
     assert main(["demo", "--tiny", "--task", "waymo-nuscenes", "--methods", "source_only", "--out", str(out),
                  "--jobs", "1", "--threads", "1", "--quiet"]) == 0
@@ -91,4 +92,5 @@ def test_demo_task_waymo_to_nuscenes(tmp_path: Path, capsys: pytest.CaptureFixtu
     cfg = json.loads((out / "config.json").read_text())
     assert res["task"] == "waymo_like->nuscenes_like" and cfg["data"]["target_protocol"] == "ring"
     assert 0.0 <= res["methods"]["source_only"]["ap_3d"] <= 100.0
-    assert not (out / "eval").exists() and (out / "log.txt").exists()
+    ev = out / "eval" / "source_only" / "round_000"
+    assert (ev / "ring_eval.npz").is_file() and not (ev / "data").exists() and (out / "log.txt").exists()
