@@ -276,6 +276,7 @@ def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> di
     """Per method, the bootstrap of its final evaluation: the KITTI result files of a
     KITTI-protocol target, the ``ring_eval.npz`` of a ring-view one (None without them)."""
     from wlst.config import save_json_atomic
+    from wlst.eval import read_image_set, read_kitti_label_dir, read_kitti_result_dir
     from wlst.selftrain.benchmark_stats import bootstrap_kitti_ap, bootstrap_ring_ap
     from wlst.selftrain.evaluation import read_ring_results
     from wlst.selftrain.run_dir import RunDir
@@ -286,18 +287,11 @@ def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> di
     ring = cfg["data"]["target_protocol"] == "ring"
     if not ring and cfg["data"]["target_format"] != "kitti":
         return {m: None for m in methods}
-    gt_and_ids: list[Any] = []
-
-    def kitti_gt() -> tuple[list[Any], list[str]]:
-        from wlst.eval import read_image_set, read_kitti_label_dir
-
-        if not gt_and_ids:
-            troot = Path(cfg["data"]["target_root"])
-            ids = read_image_set(troot / "ImageSets" / f"{cfg['data'].get('val_split', 'val')}.txt")
-            labels = read_kitti_label_dir(troot / "training" / "label_2", ids)
-            gt_and_ids.extend([[labels[i] for i in ids], ids])
-        return gt_and_ids[0], gt_and_ids[1]
-
+    if not ring:
+        troot = Path(cfg["data"]["target_root"])
+        ids = read_image_set(troot / "ImageSets" / f"{cfg['data'].get('val_split', 'val')}.txt")
+        labels = read_kitti_label_dir(troot / "training" / "label_2", ids)
+        gt = [labels[i] for i in ids]
     cache_path = run / "bootstrap.json"
     cache: dict[str, Any] = json.loads(cache_path.read_text()) if cache_path.exists() else {}
     out: dict[str, Any] = {}
@@ -316,9 +310,6 @@ def _bootstrap_run(run: Path, methods: Sequence[str], spec: BenchmarkSpec) -> di
             ids, gts, dets, scores = read_ring_results(d)
             b = bootstrap_ring_ap(gts, dets, scores, spec.bootstrap, spec.bootstrap_seed)
         else:
-            gt, ids = kitti_gt()
-            from wlst.eval import read_kitti_result_dir
-
             pred = read_kitti_result_dir(d, ids)
             b = bootstrap_kitti_ap(gt, [pred[i] for i in ids], spec.bootstrap, spec.bootstrap_seed)
         out[m] = {"frames": len(ids), "ap_bev": b["bev"], "ap_3d": b["3d"]}
