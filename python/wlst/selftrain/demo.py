@@ -243,12 +243,13 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: domains (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of
 #: 3), labels and detector out to about 41-46 m (the ``small`` detector over the front
 #: 40.96 m x +-20.48 m; on a ring-view target the 51.2 m square around the car), 60 source
-#: frames, 90 target frames (60 weakly labelled + 30 for evaluation), 8 pre-training epochs
-#: (240 steps), the autolabeler at 256 points (3 + 8 epochs in batches of 16), two
-#: self-training epochs (WLST: two rounds of one), and the thresholds of
-#: :data:`QUICK_THRESHOLDS`.
+#: frames, 180 target frames (60 weakly labelled + 120 for evaluation), 8 pre-training epochs
+#: (240 steps), the autolabeler at 128 points (3 + 16 epochs in batches of 16: at 256 points
+#: and 3 + 8 epochs, the same time, its box nets stayed undertrained and their recall at 3D
+#: IoU 0.7 ranged 3-16 % over initialisations), two self-training epochs (WLST: two rounds of
+#: one), and the thresholds of :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
-    name="quick", source_frames=60, target_frames=90, target_val_fraction=1 / 3,
+    name="quick", source_frames=60, target_frames=180, target_val_fraction=2 / 3,
     scenes=SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=46.0),
     overrides=QUICK_THRESHOLDS, ring_range=QUICK_RING_RANGE,
     experiment=ExperimentConfig(
@@ -256,7 +257,7 @@ QUICK = DemoProfile(
         detector=DetectorChoice(pointpillars=replace(PointPillarsConfig.small(),
                                                      pillars=PillarConfig(point_range=QUICK_RANGE))),
         pretrain=DetectorSchedule(epochs=8, batch_size=2),
-        autolabeler=_autolabeler(256, 3, 8, 16),
+        autolabeler=_autolabeler(128, 3, 16, 16),
         selftrain=SelfTrainSchedule(epochs=2, update_every=1, batch_size=2, cda_epochs=(1,),
                                     autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
         methods=ALL_METHODS,
