@@ -17,6 +17,7 @@ $(PY):
 
 .PHONY: install
 install: $(PY) ## create .venv and install wlst (editable, with dev extras; builds the Rust core)
+	$(PY) tools/pip_install_in_steps.py -e '.[dev]'
 	$(PIP) install -q -e '.[dev]'
 
 .PHONY: demo
