@@ -40,9 +40,14 @@ def _check_results(out: Path) -> dict[str, object]:
             assert m[k] is None or math.isfinite(m[k]), (name, k)
     assert set(res["pseudo_labels"]) == {"detector", "autolabeler", "fused"}
     for src, q in res["pseudo_labels"].items():
-        assert set(q) == {"recall", "precision"}, src
-        for v in q.values():
-            assert v is None or 0.0 <= v <= 100.0, src
+        assert set(q) == {"recall", "precision", "size_bias"}, src
+        for k in ("recall", "precision"):
+            assert q[k] is None or 0.0 <= q[k] <= 100.0, src
+        b = q["size_bias"]
+        assert b["n_matched"] >= 0 and b["bev_iou"] == 0.5, src
+        for k in ("dl", "dw", "dh", "dz", "centre_error"):
+            assert (b[k] is None) == (b["n_matched"] == 0), (src, k)
+            assert b[k] is None or abs(b[k]) < 5.0, (src, k)
     for png in ("ap_over_epochs.png", "pseudo_label_quality.png"):
         assert (out / "plots" / png).read_bytes()[:4] == b"\x89PNG"
     assert list((out / "plots").glob("bev_wlst_round*.png"))

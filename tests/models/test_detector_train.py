@@ -76,8 +76,10 @@ def test_centerpillars_learns_planted_cars():
     model = CenterPillars(CenterPillarsConfig(pillars=cp.pillars, backbone=cp.backbone,
                                               post=PostProcessConfig(score_thresh=0.05, nms_iou=0.1)))
     frames = synth_frames(16)
-    # also covers the bfloat16 autocast path (losses and decoding stay float32)
-    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False,
+    # also covers the bfloat16 autocast path (losses and decoding stay float32); 50 epochs:
+    # at 30 the recall was 0.33-0.63 depending on the float rounding of the thread count and
+    # torch version (0.71 at 50, one thread, torch 2.16)
+    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=50, batch_size=4, lr=5e-3, progress=False,
                                                                    bf16=True))
     assert np.mean([h["loss"] for h in res.history[-3:]]) < 0.7 * res.history[0]["loss"]
     dets = predict_frames(model, frames[:8], bf16=True)

@@ -312,7 +312,9 @@ def test_refine_stage_learns_sizes_and_checkpoint_reloads(tmp_path):
     frames = _sized_frames(16, seed=5)
     cfg = replace(tiny_pillars_config(), refine=RefineConfig(num_points=64, train_rois=16))
     model = PointPillars(cfg)
-    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=30, batch_size=4, lr=5e-3, progress=False),
+    # 50 epochs: at 30 the refined / first-stage length error ratio was 0.63-0.81 depending on
+    # the float rounding of the thread count and torch version (0.44 at 50, one thread, torch 2.16)
+    res = train_detector(model, frames, config=DetectorTrainConfig(epochs=50, batch_size=4, lr=5e-3, progress=False),
                          out_dir=tmp_path)
     first = np.mean([h["refine_box"] for h in res.history[:3]])
     last = np.mean([h["refine_box"] for h in res.history[-3:]])

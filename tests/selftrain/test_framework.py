@@ -142,6 +142,12 @@ def test_quality_and_bev_figure(exp: Experiment) -> None:
     assert recs["fused"]["precision"] == pytest.approx(100.0)
     assert 50.0 < recs["fused"]["recall"] <= 100.0
     assert exp.pseudo_label_summary("wlst")["fused"]["recall"] == recs["fused"]["recall"]
+    # exact boxes: no size bias, every car matched once (the phantoms sit on no car)
+    for src in ("detector", "autolabeler"):
+        b = recs[src]["size_bias"]
+        assert b["n_matched"] == n_fov and b["bev_iou"] == 0.5
+        assert [b[k] for k in ("dl", "dw", "dh", "dz", "centre_error")] == pytest.approx([0.0] * 5, abs=1e-9)
+    assert exp.pseudo_label_summary("wlst")["fused"]["size_bias"] == recs["fused"]["size_bias"]
     plset = PseudoLabelSet(tuple(f.frame_id for f in target), tuple(labels), 0)
     bev_figure(exp.ctx, "wlst", 0, target, dets, auts, plset)
     png = exp.run.plots / "bev_wlst_round000.png"
@@ -243,6 +249,13 @@ def test_results_json_closed_gap_and_tables(exp: Experiment) -> None:
     pl = format_pseudo_label_table({"pseudo_labels": {"detector": {"recall": 50.4, "precision": 69.1},
                                                       "fused": {"recall": 48.0, "precision": None}}})
     assert "69.10" in pl and "L (fused)" in pl and pl.splitlines()[-1].split()[-1] == "-"
+    assert "Size bias" not in pl
+    pl = format_pseudo_label_table({"pseudo_labels": {
+        "detector": {"recall": 50.4, "precision": 69.1, "size_bias": {"dl": -0.291, "dw": 0.018, "dh": None}},
+        "fused": {"recall": 48.0, "precision": 60.0}}})
+    lines = pl.splitlines()
+    assert "Size bias l / w / h (m)" in lines[0]
+    assert lines[2].endswith("-0.29 / +0.02 / -") and lines[3].endswith("  -")
 
 
 def test_methods_and_config_round_trip(tiny_root: Path, tmp_path: Path) -> None:

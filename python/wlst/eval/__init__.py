@@ -8,8 +8,8 @@ field-of-view filtering, the closed gap, and pseudo-label quality.
 * :class:`KittiAnnotations` and the label / result file readers, and
   :func:`lidar_boxes_to_kitti` to turn LiDAR boxes into camera-frame annotations.
 * :func:`fov_mask` / :func:`filter_fov`, :func:`closed_gap`.
-* ``pseudo_label_quality`` / ``pseudo_label_report`` (from :mod:`wlst.eval.pseudo_labels`,
-  imported on first use).
+* ``pseudo_label_quality`` / ``pseudo_label_report`` / ``pseudo_label_bias`` (from
+  :mod:`wlst.eval.pseudo_labels`, imported on first use).
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ __all__ = [
 ]
 
 _LAZY = {name: "wlst.eval.pseudo_labels" for name in
-         ("pseudo_label_quality", "pseudo_label_report", "PseudoLabelQuality", "PseudoLabelReport")}
+         ("pseudo_label_quality", "pseudo_label_report", "pseudo_label_bias", "PseudoLabelQuality", "PseudoLabelReport",
+          "PseudoLabelBias")}
 
 
 def __getattr__(name: str) -> Any:

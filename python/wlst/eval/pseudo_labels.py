@@ -1,5 +1,7 @@
 """Pseudo-label quality: recall and precision at a 3D IoU threshold (paper's "Pseudo-label
-Analysis" table), for the detector, autolabeler and fused sets.
+Analysis" table), for the detector, autolabeler and fused sets; and the systematic error of a
+set's boxes (:func:`pseudo_label_bias`: mean signed size and height errors, mean centre
+distance, of the boxes that found their car in the bird's-eye view).
 
 Matching is one-to-one per frame, greedy by descending rotated 3D IoU (``wlst._core.iou_3d``),
 a pair counting when its IoU is ``>= iou`` (compared in float32). A prediction is a true
@@ -25,7 +27,8 @@ from wlst import _core
 from wlst.boxes import as_boxes
 from wlst.errors import InvalidInputError
 
-__all__ = ["PseudoLabelQuality", "PseudoLabelReport", "pseudo_label_quality", "pseudo_label_report"]
+__all__ = ["PseudoLabelBias", "PseudoLabelQuality", "PseudoLabelReport", "pseudo_label_bias", "pseudo_label_quality",
+           "pseudo_label_report"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,21 @@ def _boxes(b: npt.ArrayLike, name: str) -> npt.NDArray[np.float64]:
     return as_boxes(np.zeros((0, 7)) if np.size(b) == 0 else b, name).astype(np.float64, copy=False)
 
 
+def _greedy_pairs(iou: npt.NDArray[np.floating], thr: np.float32) -> list[tuple[int, int]]:
+    """One-to-one ``(pred, gt)`` pairs with ``iou >= thr``, greedy by descending IoU (ties by
+    prediction, then ground-truth index)."""
+    r, c = np.nonzero(iou >= thr)
+    order = np.lexsort((c, r, -iou[r, c]))
+    used_p = np.zeros(iou.shape[0], bool)
+    used_g = np.zeros(iou.shape[1], bool)
+    pairs = []
+    for k in order:
+        if not used_p[r[k]] and not used_g[c[k]]:
+            used_p[r[k]] = used_g[c[k]] = True
+            pairs.append((int(r[k]), int(c[k])))
+    return pairs
+
+
 def _frame_counts(pred: npt.NDArray[np.float64], gt: npt.NDArray[np.float64], thr: np.float32, one_to_one: bool) -> tuple[int, int]:
     """(matched gt, correct predictions) of one frame."""
     if len(pred) == 0 or len(gt) == 0:
@@ -64,16 +82,15 @@ def _frame_counts(pred: npt.NDArray[np.float64], gt: npt.NDArray[np.float64], th
     if not one_to_one:
         ok = iou >= thr
         return int(ok.any(0).sum()), int(ok.any(1).sum())
-    r, c = np.nonzero(iou >= thr)
-    order = np.lexsort((c, r, -iou[r, c]))
-    used_p = np.zeros(len(pred), bool)
-    used_g = np.zeros(len(gt), bool)
-    tp = 0
-    for k in order:
-        if not used_p[r[k]] and not used_g[c[k]]:
-            used_p[r[k]] = used_g[c[k]] = True
-            tp += 1
+    tp = len(_greedy_pairs(iou, thr))
     return tp, tp
+
+
+def _check_pair_args(pred: Sequence[npt.ArrayLike], gt: Sequence[npt.ArrayLike], iou: float, name: str) -> None:
+    if len(pred) != len(gt):
+        raise InvalidInputError(f"argument 'gt_boxes_per_frame': {len(gt)} frames, but 'pred_boxes_per_frame' has {len(pred)}")
+    if not (math.isfinite(iou) and 0.0 < iou <= 1.0):
+        raise InvalidInputError(f"argument '{name}': must be in (0, 1], got {iou}")
 
 
 def pseudo_label_quality(
@@ -94,13 +111,7 @@ def pseudo_label_quality(
         InvalidInputError: the two lists differ in length, a frame's boxes are not (N, 7),
             or ``iou`` is not in (0, 1].
     """
-    if len(pred_boxes_per_frame) != len(gt_boxes_per_frame):
-        raise InvalidInputError(
-            f"argument 'gt_boxes_per_frame': {len(gt_boxes_per_frame)} frames, "
-            f"but 'pred_boxes_per_frame' has {len(pred_boxes_per_frame)}"
-        )
-    if not (math.isfinite(iou) and 0.0 < iou <= 1.0):
-        raise InvalidInputError(f"argument 'iou': must be in (0, 1], got {iou}")
+    _check_pair_args(pred_boxes_per_frame, gt_boxes_per_frame, iou, "iou")
     thr = np.float32(iou)
     n_pred = n_gt = tp_g = tp_p = 0
     for i, (p, g) in enumerate(zip(pred_boxes_per_frame, gt_boxes_per_frame)):
@@ -120,6 +131,70 @@ def pseudo_label_quality(
         n_tp_pred=tp_p,
         iou=float(iou),
     )
+
+
+@dataclass(frozen=True)
+class PseudoLabelBias:
+    """Systematic error of a set of boxes: means over the predictions matched one-to-one to a
+    ground-truth box at BEV IoU ``>= bev_iou`` (NaN when none is).
+
+    Attributes:
+        n_matched: matched pairs.
+        centre_error: mean bird's-eye-view distance of the box centres (m).
+        dz: mean signed error of the centre height, prediction - ground truth (m).
+        dl / dw / dh: mean signed errors of length, width, height (m): negative means the
+            boxes are smaller than the cars.
+        bev_iou: the BEV IoU threshold of the matching.
+    """
+
+    n_matched: int
+    centre_error: float
+    dz: float
+    dl: float
+    dw: float
+    dh: float
+    bev_iou: float
+
+
+def pseudo_label_bias(
+    pred_boxes_per_frame: Sequence[npt.ArrayLike],
+    gt_boxes_per_frame: Sequence[npt.ArrayLike],
+    bev_iou: float = 0.5,
+) -> PseudoLabelBias:
+    """Mean centre distance and mean signed z / size errors of predicted boxes that found
+    their car: each frame's predictions are matched one-to-one to its ground truth, greedily
+    by descending rotated BEV IoU (``wlst._core.iou_bev``), a pair counting at ``>= bev_iou``.
+    A set whose recall at 3D IoU 0.7 is low although its boxes sit on the cars (this BEV
+    matching) has a size or height bias, which re-training a detector on it passes on.
+
+    Args:
+        pred_boxes_per_frame: per frame, (N_i, 7) boxes ``(x, y, z, dx, dy, dz, heading)``.
+        gt_boxes_per_frame: per frame, (G_i, 7) ground-truth boxes in the same frame; same length.
+        bev_iou: BEV IoU threshold of a match, in (0, 1].
+
+    Raises:
+        InvalidInputError: the two lists differ in length, a frame's boxes are not (N, 7),
+            or ``bev_iou`` is not in (0, 1].
+    """
+    _check_pair_args(pred_boxes_per_frame, gt_boxes_per_frame, bev_iou, "bev_iou")
+    thr = np.float32(bev_iou)
+    diffs: list[npt.NDArray[np.float64]] = []
+    for i, (p, g) in enumerate(zip(pred_boxes_per_frame, gt_boxes_per_frame)):
+        pb = _boxes(p, f"pred_boxes_per_frame[{i}]")
+        gb = _boxes(g, f"gt_boxes_per_frame[{i}]")
+        if len(pb) == 0 or len(gb) == 0:
+            continue
+        pairs = _greedy_pairs(_core.iou_bev(pb, gb), thr)
+        if pairs:
+            pi, gi = (np.array(x) for x in zip(*pairs))
+            d = pb[pi, :6] - gb[gi, :6]
+            diffs.append(np.column_stack([np.hypot(d[:, 0], d[:, 1]), d[:, 2:6]]))
+    if not diffs:
+        nan = float("nan")
+        return PseudoLabelBias(0, nan, nan, nan, nan, nan, float(bev_iou))
+    m = np.concatenate(diffs).mean(0)
+    return PseudoLabelBias(sum(len(d) for d in diffs), float(m[0]), float(m[1]), float(m[2]), float(m[3]), float(m[4]),
+                           float(bev_iou))
 
 
 @dataclass(frozen=True)

@@ -132,8 +132,8 @@ def ring_eval(
         if not np.isfinite(a).all():
             raise InvalidInputError(f"ring_eval: pred_scores[{i}] contains NaN or inf")
         scores.append(a)
-    g = np.concatenate(gts) if gts else np.zeros((0, 7))
-    p = np.concatenate(dets) if dets else np.zeros((0, 7))
+    g = np.concatenate(gts).astype(np.float64, copy=False) if gts else np.zeros((0, 7))
+    p = np.concatenate(dets).astype(np.float64, copy=False) if dets else np.zeros((0, 7))
     s_all = np.concatenate(scores) if scores else np.zeros(0)
     g_frame = np.repeat(np.arange(n), [len(x) for x in gts]).astype(np.int64)
     p_frame = np.repeat(np.arange(n), [len(x) for x in dets]).astype(np.int64)

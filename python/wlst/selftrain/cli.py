@@ -404,7 +404,7 @@ def _report_pseudo_labels(exp: Any, args: argparse.Namespace, store: Any, shown:
     ign = f" (+ {n_ign} ignore boxes)" if n_ign else ""
     logger.info(f"pseudo-labels {shown} round {rnd}: {plset.num_boxes - n_ign} boxes{ign} on {len(plset)} frames "
           f"-> {store.path(rnd)}")
-    pl = {r["source"]: {"recall": r["recall"], "precision": r["precision"]} for r in exp.run.metrics()
+    pl = {r["source"]: {k: r[k] for k in ("recall", "precision", "size_bias") if k in r} for r in exp.run.metrics()
           if r.get("kind") == "pseudo_labels" and r.get("method") == shown and int(r["round"]) == rnd}
     table = format_pseudo_label_table({"pseudo_labels": pl}, exp.cfg.quality_iou)
     if table:

@@ -82,19 +82,32 @@ def format_detail_table(results: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _bias_cell(b: Mapping[str, Any] | None) -> str:
+    """``dl / dw / dh`` of a ``size_bias`` record in metres, ``-`` where unknown."""
+    if not b:
+        return "-"
+    vals = [b.get(k) for k in ("dl", "dw", "dh")]
+    return " / ".join("-" if v is None else f"{v:+.2f}" for v in vals)
+
+
 def format_pseudo_label_table(results: Mapping[str, Any], iou: float = 0.7) -> str:
     """The pseudo-label analysis: recall and precision (percent, 3D IoU ``iou``) of the
-    detector's, the autolabeler's and the fused pseudo-labels (empty string when none)."""
+    detector's, the autolabeler's and the fused pseudo-labels, and where recorded their size
+    bias (mean signed length / width / height error in metres of the boxes on a car,
+    :func:`wlst.eval.pseudo_labels.pseudo_label_bias`); empty string when none."""
     pl: Mapping[str, Mapping[str, Any]] = results.get("pseudo_labels", {})
     if not pl:
         return ""
     rows = [("detector", "L_det (detector)"), ("autolabeler", "L_aut (autolabeler)"), ("fused", "L (fused)")]
-    head = f"{'Pseudo labels':<20}  {f'Recall {iou:g}':>10}  {f'Precision {iou:g}':>13}"
+    with_bias = any(r.get("size_bias") for r in pl.values())
+    bias_head = "Size bias l / w / h (m)"
+    head = f"{'Pseudo labels':<20}  {f'Recall {iou:g}':>10}  {f'Precision {iou:g}':>13}" + (f"  {bias_head:>23}" if with_bias else "")
     lines = [head, "-" * len(head)]
     for key, label in rows + [(k, k) for k in pl if k not in ("detector", "autolabeler", "fused")]:
         if key not in pl:
             continue
         r = pl[key]
         rec, prec = r.get("recall"), r.get("precision")
-        lines.append(f"{label:<20}  {'-' if rec is None else f'{rec:.2f}':>10}  {'-' if prec is None else f'{prec:.2f}':>13}")
+        line = f"{label:<20}  {'-' if rec is None else f'{rec:.2f}':>10}  {'-' if prec is None else f'{prec:.2f}':>13}"
+        lines.append(line + (f"  {_bias_cell(r.get('size_bias')):>23}" if with_bias else ""))
     return "\n".join(lines)

@@ -47,7 +47,7 @@ def pseudo_label_summary(cfg: ExperimentConfig, run: RunDir, method: str | None 
     if not mine:
         return {}
     last = max(int(r["round"]) for r in mine)
-    return {str(r["source"]): {"recall": r["recall"], "precision": r["precision"]}
+    return {str(r["source"]): {k: r[k] for k in ("recall", "precision", "size_bias") if k in r}
             for r in mine if int(r["round"]) == last}
 
 
@@ -117,7 +117,7 @@ def results_json(cfg: ExperimentConfig, run: RunDir, results: Mapping[str, Metho
 
 def summary(cfg: ExperimentConfig, run: RunDir, results: Mapping[str, MethodResult]) -> dict[str, Any]:
     """Everything of ``results.json`` plus AP@0.5, wall times and every pseudo-label round."""
-    rounds = [{k: r[k] for k in ("method", "round", "source", "recall", "precision", "n_pred", "n_gt")}
+    rounds = [{k: r[k] for k in ("method", "round", "source", "recall", "precision", "n_pred", "n_gt", "size_bias") if k in r}
               for r in run.metrics() if r.get("kind") == "pseudo_labels"]
     return {"task": task_name(cfg), "methods": {n: r.to_dict() for n, r in results.items()},
             "pseudo_label_rounds": rounds, "state": run.state().get("done", {})}

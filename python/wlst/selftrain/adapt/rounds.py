@@ -81,21 +81,38 @@ def _num(x: float) -> float | None:
     return None if x != x else float(x)
 
 
+#: BEV IoU at which a pseudo-label counts as on its car for the size-bias analysis
+#: (:func:`wlst.eval.pseudo_labels.pseudo_label_bias`).
+BIAS_BEV_IOU = 0.5
+
+
+def _signed(x: float) -> str:
+    return "-" if x != x else f"{x:+.2f}"
+
+
 def log_quality(ctx: RunContext, method: str, r: int, target: Sequence[Frame], sets: dict[str, list[np.ndarray]]) -> None:
     """Record and log the recall / precision (3D IoU ``quality_iou``) of each pseudo-label set
-    of round ``r`` against the target training ground truth (analysis only)."""
-    from wlst.eval.pseudo_labels import pseudo_label_quality
+    of round ``r`` against the target training ground truth, and its size bias (mean signed
+    length / width / height / centre-height errors and centre distance of the boxes matched
+    at BEV IoU :data:`BIAS_BEV_IOU`, record field ``size_bias``); analysis only."""
+    from wlst.eval.pseudo_labels import pseudo_label_bias, pseudo_label_quality
 
     gt = ctx.data.quality_gt()
     for src, boxes in sets.items():
         inside = [b[ctx.data.fov(f, b)] for f, b in zip(target, boxes)]
         q = pseudo_label_quality(inside, gt, iou=ctx.cfg.quality_iou)
+        bias = pseudo_label_bias(inside, gt, bev_iou=BIAS_BEV_IOU)
         ctx.metric(keys.quality_record(method, r, src),
                    {"kind": "pseudo_labels", "method": method, "round": r, "source": src,
                     "recall": _num(_pct(q.recall)), "precision": _num(_pct(q.precision)), "n_pred": q.n_pred,
-                    "n_gt": q.n_gt})
+                    "n_gt": q.n_gt,
+                    "size_bias": {"dl": _num(bias.dl), "dw": _num(bias.dw), "dh": _num(bias.dh), "dz": _num(bias.dz),
+                                  "centre_error": _num(bias.centre_error), "n_matched": bias.n_matched,
+                                  "bev_iou": bias.bev_iou}})
         ctx.info(f"[{method}] round {r} pseudo-labels {src:<11}: recall {_pct_text(q.recall)}  "
-                 f"precision {_pct_text(q.precision)}  ({q.n_pred} boxes, {q.n_gt} gt)")
+                 f"precision {_pct_text(q.precision)}  ({q.n_pred} boxes, {q.n_gt} gt); size bias l/w/h "
+                 f"{_signed(bias.dl)}/{_signed(bias.dw)}/{_signed(bias.dh)} m, z {_signed(bias.dz)} m "
+                 f"({bias.n_matched} on a car at BEV IoU {BIAS_BEV_IOU:g})")
 
 
 def bev_figure(ctx: RunContext, name: str, r: int, target: Sequence[Frame], dets: Sequence[Any],
