@@ -25,7 +25,7 @@ from dataclasses import replace
 import torch
 
 from wlst.data import KittiDataset, WaymoKittiDataset
-from wlst.eval.pseudo_labels import pseudo_label_quality
+from wlst.eval.pseudo_labels import pseudo_label_bias, pseudo_label_quality
 from wlst.models.autolabeler import Autolabeler
 from wlst.selftrain.demo import QUICK
 
@@ -42,6 +42,7 @@ def main() -> None:
     ap.add_argument("--batch", default="16", help="batch sizes, comma-separated")
     ap.add_argument("--lr", default="1e-3", help="learning rates, comma-separated")
     ap.add_argument("--seeds", default="0", help="seeds, comma-separated")
+    ap.add_argument("--per-axis", default="0", help="object scaling with one factor per box axis: 0, 1 or 0,1")
     ap.add_argument("--min-score", type=float, default=0.4)
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
@@ -56,8 +57,10 @@ def main() -> None:
     lrs = [float(v) for v in a.lr.split(",")]
     base = QUICK.experiment.autolabeler
     print(f"{len(source)} source frames, {len(target)} target frames, {sum(len(g) for g in gts)} target cars")
-    for pts, (seg, box), bs, lr, seed in itertools.product(_ints(a.points), epochs, _ints(a.batch), lrs, _ints(a.seeds)):
-        train = replace(base.train, seg_epochs=seg, box_epochs=box, batch_size=bs, lr=lr, seed=seed, progress=False)
+    for pts, (seg, box), bs, lr, seed, per_axis in itertools.product(_ints(a.points), epochs, _ints(a.batch), lrs, _ints(a.seeds),
+                                                                     _ints(a.per_axis)):
+        train = replace(base.train, seg_epochs=seg, box_epochs=box, batch_size=bs, lr=lr, seed=seed, progress=False,
+                        object_scale_per_axis=bool(per_axis))
         cfg = replace(base, num_points=pts, num_mask_points=pts // 2, train=train)
         torch.manual_seed(seed)
         t0 = time.perf_counter()
@@ -67,11 +70,14 @@ def main() -> None:
         res = al.label_frames(weak)
         pred = [r.boxes[r.scores >= a.min_score] for r in res]
         row: dict[str, object] = {"points": pts, "epochs": f"{seg}+{box}", "batch": bs, "lr": lr, "seed": seed,
+                                  "per_axis": bool(per_axis),
                                   "fit_s": round(fit_s, 1), "train_iou_last": round(logs[-1].metric, 3) if logs else None}
         for iou in (0.5, 0.7):
             q = pseudo_label_quality(pred, gts, iou=iou)
             row[f"R/P@{iou}"] = (round(100 * q.recall, 1), round(100 * q.precision, 1))
         row["boxes"] = sum(len(p) for p in pred)
+        b = pseudo_label_bias(pred, gts)
+        row["bias dl/dw/dh/dz"] = [round(v, 3) for v in (b.dl, b.dw, b.dh, b.dz)]
         print(json.dumps(row), flush=True)
 
 

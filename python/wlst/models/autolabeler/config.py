@@ -63,6 +63,10 @@ class AutolabelerTrainConfig:
         object_scale_range: random object scaling per source frustum: the object (points in
             its 3D box and the box) is scaled about its bottom centre by ``U(lo, hi)``;
             ``(1, 1)`` disables it. The default is the REFERENCE ROS range of Waymo->KITTI.
+        object_scale_per_axis: draw the scaling factor for length, width and height apart
+            (default False: one factor, as the paper's ROS, which keeps the source's box
+            proportions: measured, the autolabeler then infers a car's height from its
+            footprint with the source's proportions, ``docs/demo-results.md``).
         box2d_jitter: each 2D box edge moves by ``U(-j, j)`` times the box width (x edges) or
             height (y edges) before frustum extraction; 0 disables it.
         min_box2d_height: source 2D boxes lower than this (pixels) are not trained on
@@ -85,6 +89,7 @@ class AutolabelerTrainConfig:
     lr_decay_every: int = 5
     lr_floor: float = 1e-5
     object_scale_range: tuple[float, float] = (0.7, 0.95)
+    object_scale_per_axis: bool = False
     box2d_jitter: float = 0.05
     min_box2d_height: float = 20.0
     min_object_points: int = 1
@@ -102,6 +107,7 @@ class AutolabelerTrainConfig:
         check_int(self, "lr_decay_every", 1)
         check_number(self, "lr_floor", 0)
         check_interval(self, "object_scale_range", 0, lo_open=True)
+        check_bool(self, "object_scale_per_axis")
         check_number(self, "box2d_jitter", 0, 0.5, hi_open=True)
         check_number(self, "min_box2d_height", 0)
         check_int(self, "min_object_points", 0)

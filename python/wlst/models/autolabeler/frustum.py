@@ -21,6 +21,7 @@ augmentation) and drop them after use.
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -161,19 +162,27 @@ def points_in_box(xyz: npt.NDArray[np.floating], box: npt.ArrayLike) -> npt.NDAr
 
 
 def scale_object(
-    xyz: npt.NDArray[np.float64], inside: npt.NDArray[np.bool_], box: npt.NDArray[np.float64], s: float
+    xyz: npt.NDArray[np.float64], inside: npt.NDArray[np.bool_], box: npt.NDArray[np.float64], s: float | npt.ArrayLike
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
     """Random object scaling: scale the object about its bottom centre by ``s``.
 
-    The points ``inside`` the box and the box itself are scaled (isotropic, so the box frame
-    need not be entered); background points that the scaled box now covers are removed.
-    Returns ``(xyz', inside', box')`` (rows may be fewer).
+    ``s`` is one factor (isotropic: the box frame need not be entered) or three, for the box's
+    length, width and height axes (the points scale along the box's own axes). The points
+    ``inside`` the box and the box itself are scaled; background points that the scaled box now
+    covers are removed. Returns ``(xyz', inside', box')`` (rows may be fewer).
     """
     bc = box[:3] - np.array([0.0, 0.0, box[5] / 2])
     out = xyz.copy()
-    out[inside] = bc + s * (xyz[inside] - bc)
+    f = np.asarray(s, np.float64)
     nb = box.copy()
-    nb[3:6] *= s
+    if f.ndim == 0:
+        out[inside] = bc + float(f) * (xyz[inside] - bc)
+    else:
+        f = f.reshape(3)
+        c, sn = math.cos(box[6]), math.sin(box[6])
+        rot = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])  # box frame -> LiDAR frame
+        out[inside] = bc + ((xyz[inside] - bc) @ rot) * f @ rot.T
+    nb[3:6] *= f
     nb[2] = bc[2] + nb[5] / 2
     keep = inside | ~points_in_box(out, nb)
     return out[keep], inside[keep], nb
@@ -235,6 +244,7 @@ def extract_frustums(
     targets: FrustumTargets | None = None,
     jitter: float = 0.0,
     scale_range: tuple[float, float] | None = None,
+    scale_per_axis: bool = False,
     min_object_points: int = 0,
 ) -> tuple[FrustumSet | None, npt.NDArray[np.int64]]:
     """Extract and sample the frustums of some 2D boxes of ``frame``.
@@ -249,6 +259,8 @@ def extract_frustums(
         targets: training targets (box per 2D box); None for inference.
         jitter: 2D box edge jitter (fraction of the box size), training only.
         scale_range: random object scaling range, or None; needs ``targets``.
+        scale_per_axis: draw the scaling factor for length, width and height apart (three
+            draws from ``scale_range``) instead of one for all three.
         min_object_points: with ``targets``, frustums whose target box holds fewer points are
             dropped (not counted as empty).
 
@@ -302,7 +314,8 @@ def extract_frustums(
                 if inside.sum() < min_object_points:
                     continue
                 if scale_range is not None and scale_range != (1.0, 1.0):
-                    xyz, inside, box = scale_object(xyz, inside, box, float(rng.uniform(*scale_range)))
+                    f = rng.uniform(*scale_range, 3) if scale_per_axis else float(rng.uniform(*scale_range))
+                    xyz, inside, box = scale_object(xyz, inside, box, f)
             pick = _sample(len(xyz), num, rng)
             p = xyz[pick]
             feats = [p]

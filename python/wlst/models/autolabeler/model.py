@@ -307,6 +307,7 @@ class Autolabeler:
             fs, _ = extract_frustums(
                 frame, cfg, rng, frame_index=i, targets=tg, jitter=train.box2d_jitter,
                 scale_range=scale,  # type: ignore[arg-type]
+                scale_per_axis=train.object_scale_per_axis,
                 min_object_points=train.min_object_points,
             )
             return fs
