@@ -397,6 +397,7 @@ def _report_pseudo_labels(exp: Any, args: argparse.Namespace, store: Any, shown:
     """Print one stored pseudo-label round (positives and ignore boxes counted apart), its
     quality table, and export it with ``--export-kitti``."""
     from wlst.selftrain.report import format_pseudo_label_table
+    from wlst.selftrain.results import pseudo_label_row
     from wlst.selftrain.store import export_kitti
 
     plset = store.load(rnd)
@@ -404,7 +405,7 @@ def _report_pseudo_labels(exp: Any, args: argparse.Namespace, store: Any, shown:
     ign = f" (+ {n_ign} ignore boxes)" if n_ign else ""
     logger.info(f"pseudo-labels {shown} round {rnd}: {plset.num_boxes - n_ign} boxes{ign} on {len(plset)} frames "
           f"-> {store.path(rnd)}")
-    pl = {r["source"]: {k: r[k] for k in ("recall", "precision", "size_bias") if k in r} for r in exp.run.metrics()
+    pl = {r["source"]: pseudo_label_row(r) for r in exp.run.metrics()
           if r.get("kind") == "pseudo_labels" and r.get("method") == shown and int(r["round"]) == rnd}
     table = format_pseudo_label_table({"pseudo_labels": pl}, exp.cfg.quality_iou)
     if table:

@@ -11,7 +11,7 @@ from wlst.selftrain.adapt.base import MethodResult
 from wlst.selftrain.methods import ExperimentConfig
 from wlst.selftrain.run_dir import RunDir
 
-__all__ = ["pseudo_label_summary", "results_json", "summary", "task_name", "write_plots"]
+__all__ = ["pseudo_label_row", "pseudo_label_summary", "results_json", "summary", "task_name", "write_plots"]
 
 
 def task_name(cfg: ExperimentConfig) -> str:
@@ -47,8 +47,13 @@ def pseudo_label_summary(cfg: ExperimentConfig, run: RunDir, method: str | None 
     if not mine:
         return {}
     last = max(int(r["round"]) for r in mine)
-    return {str(r["source"]): {k: r[k] for k in ("recall", "precision", "size_bias") if k in r}
-            for r in mine if int(r["round"]) == last}
+    return {str(r["source"]): pseudo_label_row(r) for r in mine if int(r["round"]) == last}
+
+
+def pseudo_label_row(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The table fields of one pseudo-label quality record: ``recall``, ``precision`` and,
+    where recorded, ``size_bias``."""
+    return {k: record[k] for k in ("recall", "precision", "size_bias") if k in record}
 
 
 def _detail_gaps(r: Any, so: Any, orc: Any) -> dict[str, Any] | None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -106,9 +107,7 @@ def log_quality(ctx: RunContext, method: str, r: int, target: Sequence[Frame], s
                    {"kind": "pseudo_labels", "method": method, "round": r, "source": src,
                     "recall": _num(_pct(q.recall)), "precision": _num(_pct(q.precision)), "n_pred": q.n_pred,
                     "n_gt": q.n_gt,
-                    "size_bias": {"dl": _num(bias.dl), "dw": _num(bias.dw), "dh": _num(bias.dh), "dz": _num(bias.dz),
-                                  "centre_error": _num(bias.centre_error), "n_matched": bias.n_matched,
-                                  "bev_iou": bias.bev_iou}})
+                    "size_bias": {k: _num(v) if isinstance(v, float) else v for k, v in asdict(bias).items()}})
         ctx.info(f"[{method}] round {r} pseudo-labels {src:<11}: recall {_pct_text(q.recall)}  "
                  f"precision {_pct_text(q.precision)}  ({q.n_pred} boxes, {q.n_gt} gt); size bias l/w/h "
                  f"{_signed(bias.dl)}/{_signed(bias.dw)}/{_signed(bias.dh)} m, z {_signed(bias.dz)} m "
