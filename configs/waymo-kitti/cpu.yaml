@@ -33,5 +33,5 @@ selftrain:
   update_every: 2
   batch_size: 2
   cda_epochs: [2, 4]
-  autolabeler_seg_epochs: 1
-  autolabeler_box_epochs: 1
+  autolabeler_seg_epochs: 2
+  autolabeler_box_epochs: 5

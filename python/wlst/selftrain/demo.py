@@ -247,7 +247,9 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: (240 steps), the autolabeler at 128 points (3 + 16 epochs in batches of 16: at 256 points
 #: and 3 + 8 epochs, the same time, its box nets stayed undertrained and their recall at 3D
 #: IoU 0.7 ranged 3-16 % over initialisations), two self-training epochs (WLST: two rounds of
-#: one), and the thresholds of :data:`QUICK_THRESHOLDS`.
+#: one, its autolabeler re-trained 1 + 1 epochs per round instead of the 2 + 5 of the other
+#: profiles: on seed 0, 35 s less for WLST 16.24 instead of 16.49 AP_3D), and the thresholds of
+#: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
     name="quick", source_frames=60, target_frames=180, target_val_fraction=2 / 3,
     scenes=SceneChange(parking_probability=1.0, parked_occupancy=0.7, max_label_range=46.0),
@@ -266,9 +268,9 @@ QUICK = DemoProfile(
 
 #: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
 #: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
-#: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs), three
-#: self-training rounds of two epochs per method on 200 target frames, 100 target frames for
-#: evaluation.
+#: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs; re-trained
+#: 2 + 5 epochs per WLST round), three self-training rounds of two epochs per method on 200
+#: target frames, 100 target frames for evaluation.
 DEFAULT = DemoProfile(
     name="default", source_frames=250, target_frames=300, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
@@ -277,7 +279,7 @@ DEFAULT = DemoProfile(
         pretrain=DetectorSchedule(epochs=8, batch_size=2),
         autolabeler=_autolabeler(256, 4, 12, 64),
         selftrain=SelfTrainSchedule(epochs=6, update_every=2, batch_size=2, cda_epochs=(2, 4),
-                                    autolabeler_seg_epochs=1, autolabeler_box_epochs=1),
+                                    autolabeler_seg_epochs=2, autolabeler_box_epochs=5),
         methods=ALL_METHODS,
     ),
 )

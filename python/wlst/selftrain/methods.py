@@ -203,7 +203,13 @@ class SelfTrainSchedule:
             augmentation ranges (REFERENCE: [0.95, 1.05], +-0.385 rad with p = 0.8,
             +-pi/4, [0.97, 1.03]) that CDA widens.
         autolabeler_seg_epochs / autolabeler_box_epochs: the autolabeler's re-training per
-            round (segmentation refresh, then box nets).
+            round (segmentation refresh, then box nets): 2 + 5, the "few epochs" of the
+            release (:class:`~wlst.models.autolabeler.FinetuneConfig`'s defaults). One box epoch
+            is too few: its first fine-tuning epoch makes the autolabeler worse before the next
+            ones make it better (on the default demo's round-0 fused labels, R @0.7 of its
+            target boxes 26.9 -> 14.5 % after 1 + 1 epochs, -> 35.9 % after 2 + 5), and with
+            1 + 1 per round WLST's autolabeler and detector ran away together there
+            (``docs/demo-results.md``).
     """
 
     epochs: int = 50
@@ -217,8 +223,8 @@ class SelfTrainSchedule:
     object_rotation_p: float = 0.8
     world_rotation: float = 0.7853981633974483
     world_scaling: tuple[float, float] = (0.97, 1.03)
-    autolabeler_seg_epochs: int = 1
-    autolabeler_box_epochs: int = 2
+    autolabeler_seg_epochs: int = 2
+    autolabeler_box_epochs: int = 5
 
     def __post_init__(self) -> None:
         check_int(self, "epochs", 1)

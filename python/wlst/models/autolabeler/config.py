@@ -125,6 +125,12 @@ class FinetuneConfig:
         seg_lr: learning rate of the refresh.
         seg_min_score: a pseudo box is "confident" (its points become foreground labels of the
             refresh) when its score is >= this (the released code's threshold, 0.6).
+        seg_ignore_margin: points outside a pseudo box but within this many metres of it
+            (the box grown on every side) are ignored by the refresh's loss (label -1), as
+            PointRCNN ignores a 0.2 m band around its boxes, so that a pseudo box a little
+            too small does not teach the segmentation that the object's roof, wheels and
+            ends are background. 0 (the default, the release's rule) turns the band off; on
+            the default demo 0.2 m did not change WLST's outcome (``docs/demo-results.md``).
         box_epochs: epochs of box-net re-training per call.
         box_lr: Adam learning rate of the box nets (the caller may pass a per-round value, e.g.
             a one-cycle schedule's). 1e-4, not the paper's peak 1e-3: a fresh Adam at a
@@ -140,6 +146,7 @@ class FinetuneConfig:
     seg_epochs: int = 2
     seg_lr: float = 1e-4
     seg_min_score: float = 0.6
+    seg_ignore_margin: float = 0.0
     box_epochs: int = 5
     box_lr: float = 1e-4
     match_iou2d: float = 0.5
@@ -154,6 +161,7 @@ class FinetuneConfig:
         check_int(self, "seg_epochs", 0)
         check_number(self, "seg_lr", 0, lo_open=True)
         check_number(self, "seg_min_score", 0, 1)
+        check_number(self, "seg_ignore_margin", 0)
         check_int(self, "box_epochs", 0)
         check_number(self, "box_lr", 0, lo_open=True)
         check_number(self, "match_iou2d", 0, 1)
@@ -176,6 +184,13 @@ class AutolabelerConfig:
             points along +x (component analysis switch 1).
         mask_transform: subtract the foreground centroid before the first box net and add it
             back to its centre (switch 2).
+        absolute_z: the box nets see the object points' height in the unified LiDAR frame
+            (ground near z = 0, ``wlst.calib``) instead of relative to the masked centroid
+            (stage 1) or the first box's centre (stage 2), and predict the centre's z in that
+            frame; x and y are transformed as usual. Not in the paper: with the centroid
+            removed the nets no longer know where the ground is, and the masked points'
+            lowest return (wheels, sills, occlusion) is a poor guide to a car's bottom, so
+            they take the height from the source's proportions (``docs/demo-results.md``).
         cascade: run the second box net in the first box's frame (switch 3); off = one stage.
         use_rgb: append the pixel colour (3 channels in [0, 1]) of each point's projection
             (off by default; the released code uses it). Frames without an image get zeros.
@@ -207,6 +222,7 @@ class AutolabelerConfig:
     num_mask_points: int = 1024
     frustum_transform: bool = True
     mask_transform: bool = True
+    absolute_z: bool = False
     cascade: bool = True
     use_rgb: bool = False
     classes: tuple[str, ...] = ("Car",)
@@ -231,7 +247,7 @@ class AutolabelerConfig:
     def __post_init__(self) -> None:
         check_int(self, "num_points", 1)
         check_int(self, "num_mask_points", 1)
-        for name in ("frustum_transform", "mask_transform", "cascade", "use_rgb"):
+        for name in ("frustum_transform", "mask_transform", "absolute_z", "cascade", "use_rgb"):
             check_bool(self, name)
         if not self.classes or not all(isinstance(c, str) and c for c in self.classes):
             raise FieldError(type(self).__name__, "classes", f"must be one or more class names, got {self.classes!r}")

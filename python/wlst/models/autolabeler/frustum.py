@@ -58,8 +58,9 @@ class FrustumSet:
         rot: (F,) float64 frustum rotation (radians; frustum = R_z(-rot) LiDAR).
         frame_index: (F,) int64 index of the frame in the caller's sequence.
         box2d_index: (F,) int64 index into that frame's ``boxes2d``.
-        labels: (F, N) int64 per-point segmentation labels (1 = inside the object's box) or
-            None (inference).
+        labels: (F, N) int64 per-point segmentation labels (1 = inside the object's box, 0 =
+            outside, -1 = ignored: in the band ``ignore_margin`` around the box, see
+            :func:`extract_frustums`) or None (inference).
         boxes: (F, 7) float64 target boxes in the frustum frame, or None.
         seg_ok: (F,) bool: the labels may supervise segmentation (finetune: confident
             pseudo box), or None.
@@ -246,6 +247,7 @@ def extract_frustums(
     scale_range: tuple[float, float] | None = None,
     scale_per_axis: bool = False,
     min_object_points: int = 0,
+    ignore_margin: float = 0.0,
 ) -> tuple[FrustumSet | None, npt.NDArray[np.int64]]:
     """Extract and sample the frustums of some 2D boxes of ``frame``.
 
@@ -263,6 +265,10 @@ def extract_frustums(
             draws from ``scale_range``) instead of one for all three.
         min_object_points: with ``targets``, frustums whose target box holds fewer points are
             dropped (not counted as empty).
+        ignore_margin: with ``targets``, points outside the target box but inside it grown by
+            this much (metres) on every side get label -1 (neither object nor background), as
+            PointRCNN's segmentation targets do around ground-truth boxes; meant for uncertain
+            target boxes (pseudo-labels), whose edges may cut through the object.
 
     Returns:
         ``(frustums or None, empty)``: ``empty`` lists the 2D boxes (indices into
@@ -276,6 +282,8 @@ def extract_frustums(
         sel = class_box_indices(frame, config.classes)
     if len(sel) and (sel.min() < 0 or sel.max() >= len(frame.boxes2d)):
         raise InvalidInputError(f"frame {frame.frame_id}: box2d_index out of range")
+    if not (math.isfinite(ignore_margin) and ignore_margin >= 0):
+        raise InvalidInputError(f"argument 'ignore_margin': must be a finite number >= 0, got {ignore_margin!r}")
     if len(sel) == 0:
         return None, np.zeros(0, np.int64)
     b2 = np.asarray(frame.boxes2d, np.float64)[sel]
@@ -333,7 +341,12 @@ def extract_frustums(
             out_b2i.append(int(sel[r]))
             if targets is not None:
                 assert inside is not None and box is not None
-                out_lab.append(inside[pick].astype(np.int64))
+                lab = inside.astype(np.int64)
+                if ignore_margin > 0:
+                    grown = box.copy()
+                    grown[3:6] += 2 * ignore_margin
+                    lab[points_in_box(xyz, grown) & ~inside] = -1
+                out_lab.append(lab[pick])
                 out_box.append(_to_frustum_boxes(box[None], np.array([rot]))[0])
                 out_seg.append(bool(targets.seg_ok[r]))
     empty_arr = np.array(sorted(empty), np.int64)

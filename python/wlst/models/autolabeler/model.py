@@ -51,7 +51,7 @@ CHECKPOINT_NAME = "autolabeler.safetensors"
 CONFIG_NAME = "autolabeler.json"
 _PHASES = ("seg", "box")
 #: Config fields that change the networks or their inputs: a checkpoint resumes only if equal.
-_ARCH_KEYS = ("num_points", "num_mask_points", "frustum_transform", "mask_transform", "cascade", "use_rgb",
+_ARCH_KEYS = ("num_points", "num_mask_points", "frustum_transform", "mask_transform", "absolute_z", "cascade", "use_rgb",
               "classes", "min_depth", "ray_depth", "num_heading_bins", "templates")
 
 
@@ -213,14 +213,17 @@ class Autolabeler:
             fs = fs.take(fs.seg_ok)
         if len(fs) < 2 or fs.labels is None:
             return 0.0, 0.0, 0
-        pts, _, _ = self._tensors(fs)
         labels = torch.from_numpy(fs.labels).to(self.device)
+        counted = labels >= 0
+        if not bool(counted.any()):
+            return 0.0, 0.0, 0
+        pts, _, _ = self._tensors(fs)
         logits = self.net.seg(pts)
-        loss = F.cross_entropy(logits.reshape(-1, 2), labels.reshape(-1))
+        loss = F.cross_entropy(logits.reshape(-1, 2), labels.reshape(-1), ignore_index=-1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        acc = float((logits.detach().argmax(-1) == labels).float().mean())
+        acc = float((logits.detach().argmax(-1) == labels)[counted].float().mean())
         return float(loss.detach()), acc, len(fs)
 
     def _box_step(self, fs: FrustumSet, opt: torch.optim.Optimizer) -> tuple[float, float, int]:
@@ -355,7 +358,8 @@ class Autolabeler:
                 ck = load_checkpoint(ck_path)
                 theirs = ck.meta.get("config", {})
                 ours = to_dict(self.config)
-                diff = [k for k in _ARCH_KEYS if theirs.get(k) != ours.get(k)]
+                default = to_dict(AutolabelerConfig())  # keys newer than the checkpoint: their default
+                diff = [k for k in _ARCH_KEYS if theirs.get(k, default[k]) != ours.get(k)]
                 if ck.meta.get("kind") != "autolabeler" or diff:
                     raise CheckpointError(f"{ck_path}: cannot resume, the checkpoint's model differs in {diff or 'kind'}")
                 self.net.load_state_dict(ck.model_state)
@@ -408,7 +412,8 @@ class Autolabeler:
         first, else projected-rectangle IoU >= ``match_iou2d``) becomes a training frustum with
         that box as its target. First the segmentation refresh (``seg_epochs`` at ``seg_lr``,
         labels = points inside the matched pseudo box, only for confident boxes: score >=
-        ``seg_min_score``), then the box nets (``box_epochs`` at ``box_lr``, segmentation
+        ``seg_min_score``; points in a band of ``seg_ignore_margin`` around the box are ignored),
+        then the box nets (``box_epochs`` at ``box_lr``, segmentation
         frozen). Frames are read only through ``Frame.without_3d_labels()``; frustums are not
         dropped for holding few points of any target ground truth (there is none to look at);
         they are dropped when their *pseudo* box holds no point.
@@ -456,7 +461,7 @@ class Autolabeler:
                         return None
                     tg = FrustumTargets(tg.box2d_index[tg.seg_ok], tg.boxes[tg.seg_ok], tg.seg_ok[tg.seg_ok])
                 fs, _ = extract_frustums(frame, cfg, rng, frame_index=i, targets=tg, jitter=fcfg.box2d_jitter,
-                                         min_object_points=1)
+                                         min_object_points=1, ignore_margin=fcfg.seg_ignore_margin)
                 return fs
 
             return build

@@ -295,6 +295,8 @@ class AutolabelerNet(nn.Module):
         b = points.shape[0]
         zeros = torch.zeros(b, device=points.device, dtype=points.dtype)
         origin = centroid if cfg.mask_transform else torch.zeros_like(centroid)
+        if cfg.absolute_z:
+            origin = torch.cat([origin[:, :2], torch.zeros_like(origin[:, 2:])], dim=1)
         x1 = torch.cat([obj[..., :3] - origin[:, None], obj[..., 3:]], dim=2)
         out1, iou1 = self.box1(x1.to(self.compute_dtype))
         head1 = self.coder.split(out1)
@@ -303,6 +305,8 @@ class AutolabelerNet(nn.Module):
         stages = [StageOutput(head1, iou1, box1, origin, zeros)]
         if self.box2 is not None:
             c1 = box1[:, :3].detach()
+            if cfg.absolute_z:
+                c1 = torch.cat([c1[:, :2], torch.zeros_like(c1[:, 2:])], dim=1)
             h1 = box1[:, 6].detach()
             local = obj[..., :3] - c1[:, None]
             local_xy = _rotz(local[..., :2], -h1[:, None])
