@@ -192,3 +192,25 @@ def test_loss_falls_on_a_tiny_simulated_dataset(tmp_path) -> None:
     assert np.mean(box[-2:]) < 0.8 * np.mean(box[:2])
     res = al.label_frames([f.without_3d_labels() for f in frames])
     assert [len(r) + r.n_empty for r in res] == [len(f.boxes2d) for f in frames]
+
+
+@pytest.mark.parametrize("frozen", [True, False])
+def test_finetune_batchnorm_statistics_frozen_or_updated(frames: list, frozen: bool) -> None:
+    """With ``freeze_batchnorm`` fine-tuning trains the weights and the batch
+    norms' scales and shifts but leaves their running statistics as the source left them."""
+    torch.manual_seed(0)
+    al = Autolabeler(CFG)
+    al.fit(frames[:3], replace(TRAIN, seg_epochs=1, box_epochs=1))
+    before = _state(al)
+    target = frames[3:]
+    logs = al.finetune(target, [f.boxes3d for f in target], config=replace(CFG.finetune, freeze_batchnorm=frozen))
+    assert [l.phase for l in logs] == ["ft_seg", "ft_box"] and all(l.frustums > 0 for l in logs)
+    after = _state(al)
+    stats = [k for k in before if k.endswith(("running_mean", "running_var"))]
+    affine = [k for k in before if k.endswith(".bn.weight") or k.endswith(".bn.bias")]
+    assert stats and affine
+    unchanged = [torch.equal(before[k], after[k]) for k in stats]
+    assert all(unchanged) if frozen else not any(unchanged)
+    assert any(not torch.equal(before[k], after[k]) for k in affine)
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("box1.") and k.endswith("weight"))
+    assert FinetuneConfig().freeze_batchnorm is False  # the release's training-mode batch norms

@@ -205,11 +205,11 @@ class SelfTrainSchedule:
         autolabeler_seg_epochs / autolabeler_box_epochs: the autolabeler's re-training per
             round (segmentation refresh, then box nets): 2 + 5, the "few epochs" of the
             release (:class:`~wlst.models.autolabeler.FinetuneConfig`'s defaults). One box epoch
-            is too few: its first fine-tuning epoch makes the autolabeler worse before the next
-            ones make it better (on the default demo's round-0 fused labels, R @0.7 of its
-            target boxes 26.9 -> 14.5 % after 1 + 1 epochs, -> 35.9 % after 2 + 5), and with
-            1 + 1 per round WLST's autolabeler and detector ran away together there
-            (``docs/demo-results.md``).
+            is too few: the first fine-tuning epoch, with the batch norms moving to the target's
+            statistics, makes the autolabeler worse before the next ones make it better (on the
+            default demo's round-0 fused labels, R @0.7 of its target boxes 26.9 -> 14.5 % after
+            1 + 1 epochs, -> 35.9 % after 2 + 5), and with 1 + 1 per round WLST's autolabeler
+            and detector ran away together there (``docs/demo-results.md``).
     """
 
     epochs: int = 50

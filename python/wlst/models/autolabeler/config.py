@@ -131,6 +131,15 @@ class FinetuneConfig:
             too small does not teach the segmentation that the object's roof, wheels and
             ends are background. 0 (the default, the release's rule) turns the band off; on
             the default demo 0.2 m did not change WLST's outcome (``docs/demo-results.md``).
+        freeze_batchnorm: re-train with every batch norm in evaluation mode: normalised with
+            the running statistics of the source training, which stay as they are (scales and
+            shifts still train), as detectors are often fine-tuned on small data (detectron2's
+            ``FrozenBatchNorm``). Off by default: it removes the dip of the first fine-tuning
+            epoch (on the default demo's round-0 fused labels R @0.7 of all its target boxes
+            after 1 + 1 epochs 35.5 % instead of 14.5 %) but keeps the IoU head's source
+            calibration, so more over-confident boxes pass the fusion's threshold, and WLST on
+            the default demo ends no better (45.82 / 42.00 AP_3D with 1 + 1 / 2 + 5 epochs
+            against 44.41 with training-mode batch norms and 2 + 5; ``docs/demo-results.md``).
         box_epochs: epochs of box-net re-training per call.
         box_lr: Adam learning rate of the box nets (the caller may pass a per-round value, e.g.
             a one-cycle schedule's). 1e-4, not the paper's peak 1e-3: a fresh Adam at a
@@ -147,6 +156,7 @@ class FinetuneConfig:
     seg_lr: float = 1e-4
     seg_min_score: float = 0.6
     seg_ignore_margin: float = 0.0
+    freeze_batchnorm: bool = False
     box_epochs: int = 5
     box_lr: float = 1e-4
     match_iou2d: float = 0.5
@@ -162,6 +172,7 @@ class FinetuneConfig:
         check_number(self, "seg_lr", 0, lo_open=True)
         check_number(self, "seg_min_score", 0, 1)
         check_number(self, "seg_ignore_margin", 0)
+        check_bool(self, "freeze_batchnorm")
         check_int(self, "box_epochs", 0)
         check_number(self, "box_lr", 0, lo_open=True)
         check_number(self, "match_iou2d", 0, 1)

@@ -241,8 +241,10 @@ class Autolabeler:
         opt.step()
         return float(loss.total.detach()), loss.mean_iou[-1], len(fs)
 
-    def _set_mode(self, phase: str) -> list[torch.nn.Parameter]:
-        """Train/eval modes and the trainable parameters of a phase."""
+    def _set_mode(self, phase: str, frozen_bn: bool = False) -> list[torch.nn.Parameter]:
+        """Train/eval modes and the trainable parameters of a phase; ``frozen_bn``: every
+        batch norm normalises with its running statistics and leaves them unchanged (its
+        scale and shift still train)."""
         seg_phase = phase in ("seg", "ft_seg")
         self.net.train()
         if seg_phase:
@@ -253,6 +255,10 @@ class Autolabeler:
         else:
             self.net.seg.eval()
             params = [p for n, p in self.net.named_parameters() if not n.startswith("seg.")]
+        if frozen_bn:
+            for bn in self.net.modules():
+                if isinstance(bn, torch.nn.modules.batchnorm._BatchNorm):
+                    bn.eval()
         ids = {id(p) for p in params}
         for p in self.net.parameters():
             p.requires_grad_(id(p) in ids)
@@ -269,8 +275,9 @@ class Autolabeler:
         batch_size: int,
         frames_per_chunk: int,
         progress: bool,
+        frozen_bn: bool = False,
     ) -> EpochLog:
-        self._set_mode(phase)
+        self._set_mode(phase, frozen_bn)
         step = self._seg_step if phase in ("seg", "ft_seg") else self._box_step
         rng = np.random.default_rng(seed)
         t0 = time.perf_counter()
@@ -473,11 +480,12 @@ class Autolabeler:
         ):
             if epochs == 0:
                 continue
-            params = self._set_mode(ph)
+            params = self._set_mode(ph, fcfg.freeze_batchnorm)
             opt = torch.optim.Adam(params, lr=lr, weight_decay=fcfg.weight_decay)
             for e in range(epochs):
                 logs.append(self._run_epoch(ph, e, frames, build, opt, _epoch_seed(fcfg.seed, ph, e, round_index),
-                                            fcfg.batch_size, fcfg.frames_per_chunk, fcfg.progress))
+                                            fcfg.batch_size, fcfg.frames_per_chunk, fcfg.progress,
+                                            fcfg.freeze_batchnorm))
         self.net.eval()
         return logs
 
