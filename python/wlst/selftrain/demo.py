@@ -247,8 +247,8 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: (240 steps), the autolabeler at 128 points (3 + 16 epochs in batches of 16: at 256 points
 #: and 3 + 8 epochs, the same time, its box nets stayed undertrained and their recall at 3D
 #: IoU 0.7 ranged 3-16 % over initialisations), two self-training epochs (WLST: two rounds of
-#: one, its autolabeler re-trained 1 + 1 epochs per round instead of the 2 + 5 of the other
-#: profiles: on seed 0, 35 s less for WLST 16.24 instead of 16.49 AP_3D), and the thresholds of
+#: one, its autolabeler re-trained 1 + 1 epochs per round instead of the default profile's
+#: 2 + 5: on seed 0, 35 s less for WLST 16.24 instead of 16.49 AP_3D), and the thresholds of
 #: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
     name="quick", source_frames=60, target_frames=180, target_val_fraction=2 / 3,

@@ -201,7 +201,9 @@ class AutolabelerConfig:
             frame; x and y are transformed as usual. Not in the paper: with the centroid
             removed the nets no longer know where the ground is, and the masked points'
             lowest return (wheels, sills, occlusion) is a poor guide to a car's bottom, so
-            they take the height from the source's proportions (``docs/demo-results.md``).
+            they take the height from the source's proportions. Off by default: on the
+            default demo it made the target boxes' height error -0.11 m instead of -0.19 m
+            but their recall @0.7 21 % instead of 27 % (``docs/demo-results.md``).
         cascade: run the second box net in the first box's frame (switch 3); off = one stage.
         use_rgb: append the pixel colour (3 channels in [0, 1]) of each point's projection
             (off by default; the released code uses it). Frames without an image get zeros.
