@@ -4,6 +4,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 PYTHON ?= python3
+# PyTorch's GPU kernel compiler (1.0 GB) is left out where no NVIDIA driver is installed.
+SKIP ?= $(if $(shell command -v nvidia-smi),,--skip triton)
 
 .DEFAULT_GOAL := help
 
@@ -13,12 +15,12 @@ help: ## show this help
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
+	$(PIP) install -q --no-cache-dir --upgrade pip
 
 .PHONY: install
 install: $(PY) ## create .venv and install wlst (editable, with dev extras; builds the Rust core)
-	$(PY) tools/pip_install_in_steps.py -c constraints.txt -e '.[dev]'
-	$(PIP) install -q -c constraints.txt -e '.[dev]'
+	$(PY) tools/pip_install_in_steps.py $(SKIP) -c constraints.txt -e '.[dev]'
+	$(PIP) install -q --no-cache-dir --no-deps -c constraints.txt -e '.[dev]'
 
 .PHONY: demo
 demo: install ## install, then run the main job: `wlst demo`
@@ -59,7 +61,7 @@ wheel: $(PY) ## build a release wheel into dist/
 wheel-check: wheel ## install the wheel in a fresh venv with no Rust toolchain on PATH and import it
 	rm -rf .wheel-venv
 	$(PYTHON) -m venv .wheel-venv
-	.wheel-venv/bin/pip install -q -c constraints.txt --no-deps dist/wlst-*.whl numpy
+	.wheel-venv/bin/pip install -q --no-cache-dir -c constraints.txt --no-deps dist/wlst-*.whl numpy
 	cd /tmp && env -i PATH=/usr/bin:/bin HOME=$$HOME $(CURDIR)/.wheel-venv/bin/python -c \
 	  "import shutil, numpy as np, wlst._core as c; assert shutil.which('cargo') is None; \
 	   print('wheel ok:', c.__version__, c.build_profile, c.iou_bev(np.zeros((1, 7)), np.zeros((1, 7))).shape)"

@@ -10,9 +10,14 @@ call of its own, every one pinned to the resolved version and with ``--no-deps``
 own ``pip install`` afterwards finds them all in place. The peak is then the installed size
 plus one wheel.
 
-Usage: ``python tools/pip_install_in_steps.py [pip install arguments...]``, e.g.
-``python tools/pip_install_in_steps.py -e '.[dev]'``. The project named by a path argument is
-not installed here (only its dependencies).
+Every call runs with ``--no-cache-dir``: pip's cache would keep a second copy of the 3.7 GB
+of wheels. ``--skip NAME`` (repeatable, before the pip arguments) leaves a distribution out of
+the plan; the Makefile skips ``triton`` (PyTorch's GPU kernel compiler, 1.0 GB installed) on a
+machine without an NVIDIA driver, where nothing imports it.
+
+Usage: ``python tools/pip_install_in_steps.py [--skip NAME ...] [pip install arguments...]``,
+e.g. ``python tools/pip_install_in_steps.py --skip triton -e '.[dev]'``. The project named by a
+path argument is not installed here (only its dependencies).
 """
 
 from __future__ import annotations
@@ -29,19 +34,26 @@ LARGE_PREFIXES = ("torch", "triton", "nvidia-", "cuda-")
 
 
 def _pip(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", *args], check=True)
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-cache-dir", *args], check=True)
 
 
-def plan(report: dict[str, Any]) -> list[list[str]]:
+def _normalize(name: str) -> str:
+    return name.lower().replace("_", "-").replace(".", "-")
+
+
+def plan(report: dict[str, Any], skip: frozenset[str] = frozenset()) -> list[list[str]]:
     """The pip calls for a ``pip install --report`` document: first the small distributions
     together, then each large one alone (every one as ``name==version``); the project itself
-    (a local ``file:`` download) is left out."""
+    (a local ``file:`` download) and the distributions named in ``skip`` are left out."""
+    skipped = {_normalize(name) for name in skip}
     small: list[str] = []
     large: list[list[str]] = []
     for item in report.get("install", []):
         if item.get("download_info", {}).get("url", "").startswith("file:"):
             continue
         meta = item["metadata"]
+        if _normalize(meta["name"]) in skipped:
+            continue
         req = f"{meta['name']}=={meta['version']}"
         if meta["name"].lower().startswith(LARGE_PREFIXES):
             large.append([req])
@@ -60,8 +72,21 @@ def resolve(args: list[str]) -> dict[str, Any]:
     return data
 
 
+def split_skips(argv: list[str]) -> tuple[frozenset[str], list[str]]:
+    """The names given as leading ``--skip NAME`` pairs, and the pip arguments after them."""
+    skip: set[str] = set()
+    rest = list(argv)
+    while rest and rest[0] == "--skip":
+        if len(rest) < 2:
+            raise SystemExit("pip_install_in_steps: --skip needs a distribution name")
+        skip.add(rest[1])
+        rest = rest[2:]
+    return frozenset(skip), rest
+
+
 def main(argv: list[str]) -> int:
-    for reqs in plan(resolve(argv)):
+    skip, args = split_skips(argv)
+    for reqs in plan(resolve(args), skip):
         _pip("--no-deps", *reqs)
     return 0
 

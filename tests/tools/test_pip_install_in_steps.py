@@ -35,3 +35,18 @@ def test_nothing_to_install(tool):
     assert tool.plan({"install": []}) == []
     assert tool.plan({"install": [_item("wlst", "0.1.0", "file:///work/main")]}) == []
     assert tool.plan({"install": [_item("torch", "2.16.0")]}) == [["torch==2.16.0"]]
+
+
+def test_skipped_distributions_left_out(tool):
+    report = {"install": [_item("numpy", "2.4.6"), _item("torch", "2.16.0"), _item("Triton", "3.6.0"),
+                          _item("nvidia_cublas", "13.1")]}
+    assert tool.plan(report, frozenset({"triton", "nvidia-cublas"})) == [["numpy==2.4.6"], ["torch==2.16.0"]]
+    assert tool.plan(report, frozenset({"scipy"})) == tool.plan(report)
+
+
+def test_split_skips(tool):
+    assert tool.split_skips(["--skip", "triton", "--skip", "x", "-c", "c.txt", "-e", ".[dev]"]) == (
+        frozenset({"triton", "x"}), ["-c", "c.txt", "-e", ".[dev]"])
+    assert tool.split_skips(["-e", ".", "--skip", "triton"]) == (frozenset(), ["-e", ".", "--skip", "triton"])
+    with pytest.raises(SystemExit, match="--skip needs"):
+        tool.split_skips(["--skip"])
