@@ -26,6 +26,9 @@ mod _core {
     use py::nms::{nms_bev, nms_bev_batched};
     #[pymodule_export]
     use py::points::{points_in_boxes, points_in_boxes_count};
+    // affine maps of point clouds
+    #[pymodule_export]
+    use py::transform::affine_points;
     // frustums and projected hulls
     #[pymodule_export]
     use py::frustum::frustum_points;

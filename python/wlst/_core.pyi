@@ -5,7 +5,7 @@ the box centre, heading counter-clockwise from +x. float32 and float64 are accep
 memory layout; results are float32 unless stated.
 """
 
-from typing import Any, final
+from typing import Any, Literal, final, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -17,6 +17,7 @@ _I64 = npt.NDArray[np.int64]
 __all__ = [
     "SimScene",
     "__version__",
+    "affine_points",
     "build_profile",
     "consistency_fusion",
     "consistency_fusion_batch",
@@ -59,6 +60,20 @@ def nms_bev_batched(
 ) -> _I64: ...
 def points_in_boxes(points: _ArrayLike, boxes: _ArrayLike) -> npt.NDArray[np.int32]: ...
 def points_in_boxes_count(points: _ArrayLike, boxes: _ArrayLike) -> _I64: ...
+
+# affine maps of point clouds (rust/py/transform.rs)
+@overload
+def affine_points(
+    points: _ArrayLike, matrix: _ArrayLike, *, keep_columns: bool = False, float64: Literal[False] = False
+) -> _F32: ...
+@overload
+def affine_points(
+    points: _ArrayLike, matrix: _ArrayLike, *, keep_columns: bool = False, float64: Literal[True]
+) -> npt.NDArray[np.float64]: ...
+@overload
+def affine_points(
+    points: _ArrayLike, matrix: _ArrayLike, *, keep_columns: bool = False, float64: bool = False
+) -> npt.NDArray[np.float32] | npt.NDArray[np.float64]: ...
 
 # frustums and projected hulls (rust/py/frustum.rs, rust/py/hull.rs)
 def frustum_points(

@@ -15,3 +15,4 @@ pub mod iou;
 pub mod nms;
 pub mod points;
 pub mod polygon;
+pub mod transform;

@@ -181,11 +181,14 @@ impl BoxGrid {
     fn candidates(&self, x: f64, y: f64) -> &[u32] {
         let fx = (x - self.x0) * self.inv_cell;
         let fy = (y - self.y0) * self.inv_cell;
-        // Also false for NaN.
-        if !(fx >= 0.0 && fx < self.nx as f64 && fy >= 0.0 && fy < self.ny as f64) {
+        // For fx >= 0, `fx as usize < nx` iff `fx < nx`; the casts saturate (NaN -> 0), and
+        // `fx >= 0.0` is false for NaN. Non-short-circuit `&`: one branch per point, not
+        // four (points outside the grid are the common case, in no predictable order).
+        let (ix, iy) = (fx as usize, fy as usize);
+        if !((fx >= 0.0) & (ix < self.nx) & (fy >= 0.0) & (iy < self.ny)) {
             return &[];
         }
-        let c = fy as usize * self.nx + fx as usize;
+        let c = iy * self.nx + ix;
         &self.cell_boxes[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
     }
 }

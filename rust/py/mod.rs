@@ -12,3 +12,4 @@ pub mod nms;
 pub mod points;
 pub mod sim;
 pub mod threads;
+pub mod transform;

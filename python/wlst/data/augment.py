@@ -30,7 +30,7 @@ from wlst import _core
 from wlst.boxes import wrap_angle
 from wlst.config import check_bool, check_int, check_number, check_numbers
 from wlst.data.frame import Camera, Frame
-from wlst.data.points import affine_xyz
+from wlst.data.points import affine_points
 from wlst.errors import InvalidInputError
 
 __all__ = [
@@ -144,20 +144,24 @@ def _object_transform(frame: Frame, new_boxes: F64, changed: npt.NDArray[np.bool
     scaled by new/old size), drop background points newly inside a changed box."""
     old = np.asarray(frame.boxes3d, dtype=np.float64)
     pts = np.array(frame.points, dtype=np.float32, copy=True)
+    members = np.flatnonzero(before >= 0)  # the few object points, grouped per box below
+    owner = before[members]
     for i in np.flatnonzero(changed):
-        sel = np.flatnonzero(before == i)
+        sel = members[owner == i]
         if len(sel) == 0:
             continue
         ratio = np.where(old[i, 3:6] > 0, new_boxes[i, 3:6] / np.where(old[i, 3:6] > 0, old[i, 3:6], 1), 1.0)
         local = _to_box_frame(pts[sel, :3].astype(np.float64), old[i]) * ratio
         pts[sel, :3] = _from_box_frame(local, new_boxes[i]).astype(np.float32)
-    keep = np.ones(len(pts), bool)
+    drop = None
     if changed.any():
-        bg = np.flatnonzero(before < 0)
-        inside = _membership(pts[bg], new_boxes[changed])
-        keep[bg[inside >= 0]] = False
+        # membership is per point, so testing every point (no gather) and keeping the
+        # background ones' answer is the same as testing the background points alone
+        drop = (_membership(pts, new_boxes[changed]) >= 0) & (before < 0)
     _restore_membership(pts, before, new_boxes)
-    return replace(frame, points=pts[keep], boxes3d=new_boxes)
+    if drop is not None and drop.any():
+        pts = pts[~drop]
+    return replace(frame, points=pts, boxes3d=new_boxes)
 
 
 # ---------------------------------------------------------------------------------------
@@ -167,10 +171,9 @@ def _object_transform(frame: Frame, new_boxes: F64, changed: npt.NDArray[np.bool
 def _world(frame: Frame, linear: F64, boxes: F64) -> Frame:
     """Apply ``p -> linear @ p`` to points (x, y, z), set ``boxes``, update the cameras."""
     before = _membership(frame.points, np.asarray(frame.boxes3d, np.float64))
-    pts = np.array(frame.points, dtype=np.float32, copy=True)
     t = np.eye(4)
     t[:3, :3] = linear
-    pts[:, :3] = affine_xyz(pts, t)
+    pts = affine_points(frame.points, t)
     _restore_membership(pts, before, boxes)
     inv = np.linalg.inv(t)
     cams = tuple(

@@ -40,7 +40,7 @@ from wlst.calib import read_kitti_calib
 from wlst.data.frame import Camera, Frame
 from wlst.data.image_header import png_size
 from wlst.data.kitti_format import KittiObjects, kitti_difficulty, read_kitti_labels, read_points_bin
-from wlst.data.points import affine_xyz, project_xyz
+from wlst.data.points import affine_points, project_xyz
 from wlst.data.reader import FrameReader
 from wlst.errors import DataFormatError, InvalidInputError
 from wlst.kitti_labels import check_frame_id, read_image_set
@@ -202,8 +202,7 @@ class KittiDataset(FrameReader):
         size = png_size(image_path)
         cam = Camera(name=f"image_{self.camera}", lidar_to_image=p @ to_rect, image_size=size, lidar_to_camera=to_rect)
         raw = read_points_bin(bin_path, 4)
-        pts = raw.copy()
-        pts[:, :3] = affine_xyz(raw, velo_to_unified)
+        pts = affine_points(raw, velo_to_unified)
         if self.fov_only:
             pts = pts[fov_mask(pts, cam)]
         objs = read_kitti_labels(label_path) if label_path.parent.is_dir() else None

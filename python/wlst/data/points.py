@@ -1,8 +1,10 @@
-"""Affine transforms and projections of point arrays, column by column.
+"""Affine transforms and projections of point arrays.
 
-``(N, 3) @ (3, 3)`` goes through BLAS with a tiny inner dimension, which is slow (and
-oversubscribes threads inside DataLoader workers); three fused multiply-adds per output
-column are ~10x faster and exactly as precise (float64 accumulation).
+The map runs in the Rust core (:func:`wlst._core.affine_points`: one pass over the points,
+no temporaries); each coordinate is ``((a0 x + a1 y) + a2 z) + t`` in float64, bit for bit
+the numpy expression ``m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3]`` on float64
+columns (``tests/data/test_points.py``). ``(N, 3) @ (3, 3)`` through BLAS, with its tiny inner
+dimension, is slower and oversubscribes threads inside DataLoader workers.
 """
 
 from __future__ import annotations
@@ -10,20 +12,32 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["affine_xyz", "project_xyz"]
+from wlst import _core
+from wlst.errors import InvalidInputError
+
+__all__ = ["affine_points", "affine_xyz", "project_xyz"]
 
 
-def affine_xyz(points: npt.NDArray[np.floating], matrix: npt.NDArray[np.floating], dtype: type = np.float32) -> npt.NDArray[np.floating]:
+def _float_points(points: npt.ArrayLike) -> npt.NDArray[np.floating]:
+    a = np.asarray(points)
+    if a.dtype not in (np.float32, np.float64):
+        a = a.astype(np.float64)
+    return a
+
+
+def affine_xyz(points: npt.ArrayLike, matrix: npt.ArrayLike, dtype: type = np.float32) -> npt.NDArray[np.floating]:
     """``(N, 3)`` = ``matrix[:3, :3] @ p + matrix[:3, 3]`` for the x, y, z of ``(N, >=3)``
-    points; ``matrix`` is (3, 4) or (4, 4). Computed in float64, returned as ``dtype``."""
-    m = np.asarray(matrix, dtype=np.float64)
-    x = points[:, 0].astype(np.float64)
-    y = points[:, 1].astype(np.float64)
-    z = points[:, 2].astype(np.float64)
-    out: npt.NDArray[np.floating] = np.empty((len(points), 3), dtype=dtype)
-    for i in range(3):
-        out[:, i] = m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3]
-    return out
+    points; ``matrix`` is (3, 4) or (4, 4) (a fourth row is ignored). Computed in float64,
+    returned as ``dtype`` (float32 or float64); NaN / inf coordinates propagate."""
+    if dtype not in (np.float32, np.float64):
+        raise InvalidInputError(f"argument 'dtype': must be numpy.float32 or numpy.float64, got {dtype!r}")
+    return _core.affine_points(_float_points(points), matrix, float64=dtype is np.float64)
+
+
+def affine_points(points: npt.ArrayLike, matrix: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """A float32 copy of ``(N, C >= 3)`` points with their x, y, z mapped by ``matrix`` ((3, 4)
+    or (4, 4), as :func:`affine_xyz`) and the other columns (intensity, ...) copied."""
+    return _core.affine_points(_float_points(points), matrix, keep_columns=True)
 
 
 def project_xyz(
