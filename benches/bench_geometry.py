@@ -14,6 +14,9 @@ points and frustums the differences in kept indices / labels / points).
     python benches/bench_geometry.py [--quick] [--only W1,W3] [--json out.json]
 
 W4 (``frustum_points``) and W5 (``hull_box_iou``) rows appear when the extension has them.
+W7 (``affine_points``, the map every reader and world augmentation applies to a scan) is
+measured against numpy's float64 column expression (what ``wlst.data.points`` computed
+before; bit-for-bit the same values) and the BLAS matmul most KITTI loaders use.
 """
 
 from __future__ import annotations
@@ -175,6 +178,29 @@ def bench_w6(t: Table, scene: dict[str, np.ndarray]) -> None:
     t.add("W6", "120k/50", "wlst points_in_boxes_count", ms, f"{int(np.abs(r - counts_ref).sum())} counts differ", ours=True)
 
 
+def _numpy_columns(pts: np.ndarray, m: np.ndarray) -> np.ndarray:
+    x, y, z = (pts[:, k].astype(np.float64) for k in range(3))
+    out = np.empty((len(pts), 3), np.float32)
+    for i in range(3):
+        out[:, i] = m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3]
+    return out
+
+
+def _numpy_matmul(pts: np.ndarray, m: np.ndarray) -> np.ndarray:
+    return (pts[:, :3] @ m[:3, :3].T.astype(np.float32) + m[:3, 3].astype(np.float32)).astype(np.float32)
+
+
+def bench_w7(t: Table, scene: dict[str, np.ndarray]) -> None:
+    pts = scene["points"]
+    m = np.asarray(peers.velo_to_rect_matrix(), np.float64)
+    ref, ms = t.time(_numpy_columns, pts, m)
+    t.add("W7", "120k", "numpy float64 columns (reference)", ms)
+    r, ms = t.time(_numpy_matmul, pts, m)
+    t.add("W7", "120k", "numpy float32 matmul", ms, f"max |diff| {float(np.abs(r - ref).max()):.1e} m")
+    r, ms = t.time(lambda p, mm: wlst._core.affine_points(p, mm), pts, m)
+    t.add("W7", "120k", "wlst affine_points", ms, f"{int((r != ref).sum())} values differ", ours=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes (smoke test)")
@@ -191,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
         bench_w1_w2(t, args.quick, only)
     if only is None or "W3" in only:
         bench_w3(t, args.quick)
-    if only is None or only & {"W4", "W5", "W6"}:
+    if only is None or only & {"W4", "W5", "W6", "W7"}:
         scene = peers.make_scene()
         if only is None or "W4" in only:
             bench_w4(t, scene)
@@ -199,6 +225,8 @@ def main(argv: list[str] | None = None) -> None:
             bench_w5(t, scene)
         if only is None or "W6" in only:
             bench_w6(t, scene)
+        if only is None or "W7" in only:
+            bench_w7(t, scene)
     summary = t.summary()
     print("\n| workload | wlst | median ms | fastest peer | median ms | ratio | issue target | agreement |")
     print("|---|---|---:|---|---:|---:|---:|---|")

@@ -29,6 +29,9 @@ mod _core {
     // affine maps of point clouds
     #[pymodule_export]
     use py::transform::affine_points;
+    // per-segment reductions (pillar max-pooling)
+    #[pymodule_export]
+    use py::segments::segment_argmax;
     // frustums and projected hulls
     #[pymodule_export]
     use py::frustum::frustum_points;

@@ -35,6 +35,7 @@ __all__ = [
     "points_in_boxes",
     "points_in_boxes_count",
     "project_corners",
+    "segment_argmax",
     "set_num_threads",
 ]
 __version__: str
@@ -60,6 +61,9 @@ def nms_bev_batched(
 ) -> _I64: ...
 def points_in_boxes(points: _ArrayLike, boxes: _ArrayLike) -> npt.NDArray[np.int32]: ...
 def points_in_boxes_count(points: _ArrayLike, boxes: _ArrayLike) -> _I64: ...
+
+# per-segment reductions (rust/py/segments.rs)
+def segment_argmax(values: _ArrayLike, segments: _ArrayLike, num_segments: int) -> tuple[_I64, _I64]: ...
 
 # affine maps of point clouds (rust/py/transform.rs)
 @overload

@@ -15,4 +15,5 @@ pub mod iou;
 pub mod nms;
 pub mod points;
 pub mod polygon;
+pub mod segments;
 pub mod transform;

@@ -10,6 +10,7 @@ pub mod hull;
 pub mod iou;
 pub mod nms;
 pub mod points;
+pub mod segments;
 pub mod sim;
 pub mod threads;
 pub mod transform;

@@ -1,10 +1,20 @@
-"""Point-to-pillar encoding and the 2D BEV backbone (plain PyTorch, no custom ops).
+"""Point-to-pillar encoding and the 2D BEV backbone (PyTorch; one Rust helper on the CPU).
 
 :class:`PillarEncoder` is a *dynamic* PointPillars encoder: every in-range point is assigned
 to its pillar (no per-pillar point cap, no padding), decorated with its offsets from the
 pillar's point mean and from the pillar centre, passed through a shared linear + BN + ReLU,
-and max-pooled per pillar with ``Tensor.scatter_reduce(..., "amax")``; the pillar features are
-scattered into a dense ``(B, C, ny, nx)`` BEV canvas (row = y, column = x).
+and max-pooled per pillar; the pillar features are scattered into a dense
+``(B, C, ny, nx)`` BEV canvas (row = y, column = x).
+
+Max-pooling: on the CPU, :func:`wlst._core.segment_argmax` finds the row of each pillar's
+maximum (per channel) and how many rows tie for it; the pooling is then a gather of those
+rows, and its backward pass writes one gradient per pillar and channel (autograd's
+``scatter_reduce(..., "amax")`` backward compares all N x C features with their maxima
+again: about 3x the time on the demo's 130k-point batches). Values and gradients are
+``amax``'s: a positive maximum shared by k points gives each of them 1/k of the gradient, as
+``amax`` does; of a zero maximum shared by several points (a channel the ReLU switched off)
+the first one gets the share that ``amax`` spreads, which the ReLU's backward zeroes either
+way. On other devices ``scatter_reduce(..., "amax")`` itself.
 
 :class:`BEVBackbone` is the SECOND/PointPillars 2D CNN with FPN-style upsampling: strided
 stages, each upsampled back to the head resolution with a transposed conv, concatenated.
@@ -13,10 +23,12 @@ stages, each upsampled back to the head resolution with a transposed conv, conca
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import nn
 
+from wlst import _core
 from wlst.errors import ConfigError
 from wlst.models.detector.config import BackboneConfig, PillarConfig
 
@@ -90,10 +102,45 @@ class PillarEncoder(nn.Module):
         centre = self._lo[:2] + (centre + 0.5) * self._size
         f = torch.cat([pts, pts[:, :3] - mean[inv], pts[:, :2] - centre[inv]], 1)
         h = torch.relu(self.norm(self.linear(f)))
-        pooled = h.new_zeros(npil, h.shape[1]).scatter_reduce(
-            0, inv[:, None].expand_as(h), h, reduce="amax", include_self=False)
+        pooled = _max_pool(h, inv, npil)
         canvas = canvas.index_copy(0, uniq, pooled.to(canvas.dtype))
         return canvas.view(bsz, self.ny, self.nx, -1).permute(0, 3, 1, 2)
+
+
+class _PillarMax(torch.autograd.Function):
+    """Per-segment max of a ReLU output (see the module docstring), on the CPU."""
+
+    @staticmethod
+    def forward(ctx: Any, h: torch.Tensor, segment: torch.Tensor, n: int) -> torch.Tensor:
+        rows_np, ties_np = _core.segment_argmax(h.detach().float().contiguous().numpy(), segment.numpy(), n)
+        rows, ties = torch.from_numpy(rows_np), torch.from_numpy(ties_np)
+        out = h.gather(0, rows)
+        ctx.save_for_backward(h, segment, rows, ties, out)
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:  # type: ignore[override]
+        h, segment, rows, ties, out = ctx.saved_tensors
+        # amax (include_self=False) splits the gradient over the rows equal to the maximum
+        # and, where the maximum is 0, the zero it starts from
+        share = grad / (ties + (out == 0)).to(grad.dtype)
+        grad_h = torch.zeros_like(h).scatter_(0, rows, share)
+        shared = (ties > 1) & (out != 0)
+        if bool(shared.any()):
+            seg_rows = torch.nonzero(shared.any(1)[segment]).squeeze(1)  # rows of such pillars
+            s = segment[seg_rows]
+            hit = shared[s] & (h[seg_rows] == out[s])
+            grad_h[seg_rows] = torch.where(hit, share[s], grad_h[seg_rows])
+        return grad_h, None, None
+
+
+def _max_pool(h: torch.Tensor, segment: torch.Tensor, n: int) -> torch.Tensor:
+    """(n, C) per-segment maxima of (N, C) ``h``, a ReLU output (rows in segments ``segment``,
+    (N,) in ``0..n``, none empty); see the module docstring."""
+    if h.device.type != "cpu":
+        return h.new_zeros(n, h.shape[1]).scatter_reduce(
+            0, segment[:, None].expand_as(h), h, reduce="amax", include_self=False)
+    return _PillarMax.apply(h, segment, n)  # type: ignore[no-any-return]
 
 
 def _conv_bn(cin: int, cout: int, stride: int = 1) -> list[nn.Module]:
