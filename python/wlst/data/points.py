@@ -3,7 +3,7 @@
 The map runs in the Rust core (:func:`wlst._core.affine_points`: one pass over the points,
 no temporaries); each coordinate is ``((a0 x + a1 y) + a2 z) + t`` in float64, bit for bit
 the numpy expression ``m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3]`` on float64
-columns (``tests/data/test_points.py``). ``(N, 3) @ (3, 3)`` through BLAS, with its tiny inner
+columns (``tests/geometry/test_transform.py``). ``(N, 3) @ (3, 3)`` through BLAS, with its tiny inner
 dimension, is slower and oversubscribes threads inside DataLoader workers.
 """
 
