@@ -224,5 +224,9 @@ def test_thread_knob() -> None:
         wlst.set_num_threads(2)
         assert np.array_equal(wlst.iou_bev(a, a), r1)
     finally:
-        wlst.set_num_threads(0)
+        wlst.set_num_threads(0)  # 0: back to the default (WLST_NUM_THREADS or the cores)
+        default = wlst.get_num_threads()
+        if old != default:  # an earlier test chose a count: leave it as it was
+            wlst.set_num_threads(old)
+    assert default >= 1
     assert wlst.get_num_threads() == old
