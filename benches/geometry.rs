@@ -1,7 +1,7 @@
 //! Criterion benches of the geometry kernels on generated street-scene data.
 //!
 //! The workloads follow `../shared/bench/peers.py` (W1/W2 IoU matrices, W3 NMS, W6
-//! points in boxes) with the same sizes and distributions, drawn by a Rust RNG, so the
+//! points in boxes, W7 the affine map) with the same sizes and distributions, drawn by a Rust RNG, so the
 //! numbers are comparable in size but not bit-identical to the Python driver's data;
 //! `benches/bench_geometry.py` times the very same arrays as the peers.
 //! Run with `cargo bench --bench geometry`; kernels use the global rayon pool (all cores).
@@ -12,6 +12,8 @@ use std::hint::black_box;
 use _core::geometry::iou::{iou_matrix, iou_sparse, IouKind};
 use _core::geometry::nms::{nms_bev, NmsParams};
 use _core::geometry::points::{points_in_boxes_count, points_in_boxes_into};
+use _core::geometry::segments::segment_argmax;
+use _core::geometry::transform::affine_points;
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -185,9 +187,29 @@ fn bench_points(c: &mut Criterion) {
     });
 }
 
+/// W7: the affine map of the W6 scan (a rotation about z, a small tilt, a translation),
+/// float32 in and out, other columns copied; and the pillar max-pooling's argmax over
+/// (130k, 32) float32 features in 6,500 segments (rows in scan-like order: runs of 20 rows
+/// share a segment).
+fn bench_transform_and_segments(c: &mut Criterion) {
+    let (pts, _) = w6();
+    let (s, co) = 0.3f64.sin_cos();
+    let m = [co, -s, 0.01, 1.5, s, co, 0.02, -2.0, 0.0, -0.01, 1.0, 0.3];
+    c.bench_function("W7 affine_points 120k (keep columns)", |bch| {
+        bch.iter(|| affine_points::<f32, f32>(black_box(&pts), 4, &m, true))
+    });
+    let mut rng = StdRng::seed_from_u64(7);
+    let (n, cols, p) = (130_000usize, 32usize, 6_500usize);
+    let values: Vec<f32> = (0..n * cols).map(|_| normal(&mut rng).max(0.0) as f32).collect();
+    let segments: Vec<i64> = (0..n).map(|i| ((i / 20 * 7919) % p) as i64).collect();
+    c.bench_function("pillar segment_argmax 130k x 32 -> 6500", |bch| {
+        bch.iter(|| segment_argmax(black_box(&values), cols, black_box(&segments), p))
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
-    targets = bench_iou, bench_nms, bench_points
+    targets = bench_iou, bench_nms, bench_points, bench_transform_and_segments
 }
 criterion_main!(benches);
