@@ -290,7 +290,7 @@ def extract_frustums(
     if jitter > 0:
         b2 = _jitter_boxes(b2, jitter, rng)
     cams = np.asarray(frame.box2d_camera)[sel]
-    xyz_all = np.ascontiguousarray(frame.points[:, :3])
+    pts_all = frame.points  # (N, C): the core reads x, y, z of C-contiguous rows without a copy
     num = config.num_points
     out_pts, out_nu, out_rot, out_b2i, out_lab, out_box, out_seg = [], [], [], [], [], [], []
     empty: list[int] = []
@@ -298,7 +298,7 @@ def extract_frustums(
         rows = np.nonzero(cams == cam_id)[0]
         cam = frame.cameras[int(cam_id)]
         m = np.asarray(cam.lidar_to_image, np.float64)
-        offsets, indices = _core.frustum_points(xyz_all, m, b2[rows], min_depth=config.min_depth)
+        offsets, indices = _core.frustum_points(pts_all, m, b2[rows], min_depth=config.min_depth)
         if config.frustum_transform:
             centres = np.stack([(b2[rows, 0] + b2[rows, 2]) / 2, (b2[rows, 1] + b2[rows, 3]) / 2], 1)
             rots = ray_angles(m, centres, config.ray_depth)
@@ -313,7 +313,7 @@ def extract_frustums(
             if len(idx) == 0:
                 empty.append(int(sel[r]))
                 continue
-            xyz = xyz_all[idx].astype(np.float64)
+            xyz = pts_all[idx, :3].astype(np.float64)
             box = None
             inside = None
             if targets is not None:
