@@ -35,6 +35,8 @@ def test_matches_the_numpy_loop(seed: int) -> None:
     v[rng.random(v.shape) < 0.01] = np.nan
     v[rng.random(v.shape) < 0.01] = -np.inf
     seg = rng.integers(0, n_seg - 5, n_rows)
+    if seed % 2:  # runs of rows in one segment that come back later, as a LiDAR scan's pillars
+        seg = np.repeat(rng.integers(0, n_seg - 5, n_rows // 4), 4)[:n_rows]
     rows, ties = _core.segment_argmax(v, seg, n_seg)
     want_rows, want_ties = reference(v, seg, n_seg)
     np.testing.assert_array_equal(rows, want_rows)
