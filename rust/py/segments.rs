@@ -1,10 +1,10 @@
 //! Bindings for `geometry::segments`.
 
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
 
-use super::arrays::{read_i64_1d, read_usize};
+use super::arrays::{read_i64_1d, read_points, read_usize, PointsView};
 use super::errors::invalid;
 use super::threads::detach;
 use crate::geometry::segments::segment_argmax as argmax_core;
@@ -32,18 +32,10 @@ pub fn segment_argmax<'py>(
     segments: &Bound<'py, PyAny>,
     num_segments: &Bound<'py, PyAny>,
 ) -> PyResult<ArgmaxPy<'py>> {
-    let arr = values
-        .cast::<PyArray2<f32>>()
-        .map_err(|_| invalid("values", "must be a 2-D float32 numpy array"))?;
-    let (n, cols) = (arr.shape()[0], arr.shape()[1]);
-    let ro = arr.readonly();
-    let owned: Vec<f32>;
-    let data: &[f32] = match ro.as_slice() {
-        Ok(s) => s,
-        Err(_) => {
-            owned = ro.as_array().iter().copied().collect();
-            &owned
-        }
+    let vals = read_points(values, "values", 1)?;
+    let (n, cols) = (vals.rows, vals.cols);
+    let PointsView::F32(data) = vals.view() else {
+        return Err(invalid("values", "dtype must be float32, got float64"));
     };
     let seg = read_i64_1d(segments, "segments", Some(n))?;
     let p = read_usize(num_segments, "num_segments", MAX_SEGMENTS)?;
