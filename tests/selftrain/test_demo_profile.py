@@ -85,3 +85,20 @@ def test_ring_range_sets_the_ring_target_detector(tmp_path: Path) -> None:
     assert paper.detector.pointpillars.pillars.point_range == PAPER_RANGE
     with pytest.raises(FieldError, match="ring_range"):
         replace(QUICK, ring_range=(0.0, 1.0))  # type: ignore[arg-type]
+
+
+def test_bench_profile_is_quick_with_longer_pretraining(tmp_path: Path) -> None:
+    """``--profile bench`` resolves to the quick profile's run config but for the detector's
+    pre-training epochs (16 instead of 8), on every task; it is the benchmark's default."""
+    from wlst.config import to_dict
+    from wlst.selftrain.benchmark import BenchmarkSpec
+    from wlst.selftrain.demo import BENCH, PROFILES
+
+    assert PROFILES["bench"] is BENCH
+    assert BENCH.experiment.pretrain.epochs == 16 and QUICK.experiment.pretrain.epochs == 8
+    for task in ("waymo_like->kitti_like", "waymo_like->nuscenes_like", "nuscenes_like->kitti_like"):
+        b = to_dict(replace(BENCH, task=task).resolved(tmp_path))
+        q = to_dict(replace(QUICK, task=task).resolved(tmp_path))
+        assert b["pretrain"].pop("epochs") == 16 and q["pretrain"].pop("epochs") == 8
+        assert b == q
+    assert BenchmarkSpec(tasks=("waymo-kitti",), methods=("oracle",), seeds=(0,)).profile == "bench"

@@ -58,7 +58,7 @@ class BenchmarkSpec:
         tasks: :data:`BENCH_TASKS` names.
         methods: method names (:data:`wlst.selftrain.names.METHOD_NAMES`) run on every task.
         seeds: seeds (>= 0, distinct); see ``vary``.
-        profile: demo profile (``tiny`` / ``quick`` / ``default``) giving frames and training.
+        profile: demo profile (``tiny`` / ``quick`` / ``bench`` / ``default``) giving frames and training.
         vary: ``"train"``, ``"data"`` or ``"both"`` (module docstring).
         fusion_task: a task of ``tasks`` whose sub-runs also run ``wlst_<fusion>`` for each of
             ``fusions`` (the fusion-strategy table); ``""``: none.
@@ -73,7 +73,7 @@ class BenchmarkSpec:
     tasks: tuple[str, ...]
     methods: tuple[str, ...]
     seeds: tuple[int, ...]
-    profile: str = "quick"
+    profile: str = "bench"
     vary: str = "train"
     fusion_task: str = ""
     fusions: tuple[str, ...] = ()

@@ -10,7 +10,7 @@ The experiment config comes from ``--config FILE`` (YAML or JSON: a ``configs/<t
 or another run's ``config.json``; ``--source`` / ``--target`` fill in its dataset folders), from
 the run directory (``--resume``), or, with ``--source`` / ``--target`` alone, from the task's
 config file ``configs/<task>/<profile>.yaml`` (``--profile paper`` by default, or ``cpu``; the
-task from ``--task`` or from the formats) or a demo profile (``--profile tiny|quick|default``).
+task from ``--task`` or from the formats) or a demo profile (``--profile tiny|quick|bench|default``).
 A ring-view target gets a 360-degree detector when the config's sees only the front
 (:func:`~wlst.selftrain.methods.ring_view_detector`). ``--set key=value`` overrides any field
 (``--set selftrain.epochs=10 --set detector.arch=centerpillars``); the effective config is
@@ -67,9 +67,9 @@ def _common(p: argparse.ArgumentParser, out_default: str | None = None, data: bo
     if data:
         g.add_argument("--config", metavar="FILE",
                        help="experiment config, YAML or JSON (e.g. configs/waymo-kitti/cpu.yaml, a run's config.json)")
-        g.add_argument("--profile", default=None, choices=("paper", "cpu", "tiny", "quick", "default"),
+        g.add_argument("--profile", default=None, choices=("paper", "cpu", "tiny", "quick", "bench", "default"),
                        help="settings when no --config: the task's configs/<task>/<profile>.yaml (paper, the "
-                            "default; cpu) or a demo profile (tiny, quick, default)")
+                            "default; cpu) or a demo profile (tiny, quick, bench, default)")
         g.add_argument("--task", default=None, metavar="TASK",
                        help="paper task of --profile paper|cpu: waymo-kitti, nuscenes-kitti, waymo-nuscenes "
                             "(default: from the formats)")
@@ -543,7 +543,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="the quick profile (a few minutes)")
     size.add_argument("--tiny", action="store_true", help="the CI smoke profile (about a minute; numbers are noise)")
-    size.add_argument("--profile", default="default", choices=("tiny", "quick", "default"), help="profile by name")
+    size.add_argument("--profile", default="default", choices=("tiny", "quick", "bench", "default"),
+                      help="profile by name (bench: quick with 16 pre-training epochs)")
     p.add_argument("--methods", default=None, help="comma list of methods (default: all six)")
     p.add_argument("--task", default=None, choices=list(_DEMO_TASKS),
                    help="simulated task (default waymo-kitti; waymo-nuscenes is scored ring-view)")
@@ -568,10 +569,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help=f"comma list of fusions for --fusion-task (default {','.join(FUSIONS[1:4])})")
     p.add_argument("--val-frames", type=int, default=None, metavar="N",
                    help="evaluation frames per target (default: 900 with --profile default, where the AP_3D "
-                        "bootstrap std is about 1 point; the profile's own with quick (20) and tiny)")
+                        "bootstrap std is about 1 point; the profile's own with quick and bench (120) and tiny (3))")
     p.add_argument("--bootstrap", type=int, default=200, metavar="N",
                    help="bootstrap resamples of the evaluation frames (default 200; 0: none)")
-    p.add_argument("--profile", default="quick", choices=("tiny", "quick", "default"),
-                   help="demo profile of every sub-run (default quick)")
+    p.add_argument("--profile", default="bench", choices=("tiny", "quick", "bench", "default"),
+                   help="demo profile of every sub-run (default bench: the quick profile with 16 pre-training "
+                        "epochs, whose detectors are trained enough to compare)")
     _common(p, out_default=None, data=False)
     p.set_defaults(func=_cmd_benchmark)

@@ -43,7 +43,7 @@ from wlst.selftrain.methods import (
     ring_view_detector,
 )
 
-__all__ = ["DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "QUICK_THRESHOLDS", "TINY", "SceneChange",
+__all__ = ["BENCH", "DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "QUICK_THRESHOLDS", "TINY", "SceneChange",
            "demo_data_config", "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
@@ -88,7 +88,7 @@ class DemoProfile:
     """One ``wlst demo`` setting.
 
     Attributes:
-        name: ``"default"``, ``"quick"``, ``"tiny"`` (or your own).
+        name: ``"default"``, ``"quick"``, ``"bench"``, ``"tiny"`` (or your own).
         task: a :data:`wlst.sim.config.TASKS` name (source -> target).
         source_frames: simulated source frames (all used for training).
         target_frames: simulated target frames, split into training (weakly labelled) and
@@ -266,6 +266,20 @@ QUICK = DemoProfile(
     ),
 )
 
+#: ``wlst benchmark``'s default profile (``--profile bench``): the quick profile with 16
+#: pre-training epochs (480 steps of two frames; source pre-training and the oracle) instead
+#: of 8. At 8 the detectors are far from trained: on the quick waymo-kitti task the oracle
+#: reached 15.45 +- 6.51 AP_3D over three seeds, at 16 epochs 53.23 +- 1.09, at 24
+#: 70.12 +- 4.02; twice the steps in batches of one instead of two (the same frames seen)
+#: gave 5.83, and a higher peak learning rate (6e-3) 8.45, so it is the passes over the data
+#: that count (``docs/demo-results.md``). Everything else is the quick profile's, its score
+#: thresholds included (the 480-step ROS detector scores 65 boxes >= 0.6 on the 60 target
+#: frames, 14 % of their cars; the default profile's 1,000-step one 43 %). About 6.5 minutes
+#: per task and seed on two idle cores of a 2.45 GHz-class EPYC (700 CPU s), against the
+#: quick profile's 4.
+BENCH = replace(QUICK, name="bench", experiment=replace(QUICK.experiment,
+                                                         pretrain=replace(QUICK.experiment.pretrain, epochs=16)))
+
 #: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
 #: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
 #: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs; re-trained
@@ -284,7 +298,7 @@ DEFAULT = DemoProfile(
     ),
 )
 
-PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, TINY)}
+PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, BENCH, TINY)}
 
 
 def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,
