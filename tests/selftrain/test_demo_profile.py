@@ -92,9 +92,11 @@ def test_bench_profile_is_quick_with_longer_pretraining(tmp_path: Path) -> None:
     pre-training epochs (16 instead of 8), on every task; it is the benchmark's default."""
     from wlst.config import to_dict
     from wlst.selftrain.benchmark import BenchmarkSpec
+    from wlst.selftrain.cli import DEMO_PROFILES
     from wlst.selftrain.demo import BENCH, PROFILES
 
     assert PROFILES["bench"] is BENCH
+    assert sorted(DEMO_PROFILES) == sorted(PROFILES)  # the CLI's --profile choices
     assert BENCH.experiment.pretrain.epochs == 16 and QUICK.experiment.pretrain.epochs == 8
     for task in ("waymo_like->kitti_like", "waymo_like->nuscenes_like", "nuscenes_like->kitti_like"):
         b = to_dict(replace(BENCH, task=task).resolved(tmp_path))

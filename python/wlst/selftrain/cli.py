@@ -67,9 +67,9 @@ def _common(p: argparse.ArgumentParser, out_default: str | None = None, data: bo
     if data:
         g.add_argument("--config", metavar="FILE",
                        help="experiment config, YAML or JSON (e.g. configs/waymo-kitti/cpu.yaml, a run's config.json)")
-        g.add_argument("--profile", default=None, choices=("paper", "cpu", "tiny", "quick", "bench", "default"),
+        g.add_argument("--profile", default=None, choices=("paper", "cpu", *DEMO_PROFILES),
                        help="settings when no --config: the task's configs/<task>/<profile>.yaml (paper, the "
-                            "default; cpu) or a demo profile (tiny, quick, bench, default)")
+                            f"default; cpu) or a demo profile ({', '.join(DEMO_PROFILES)})")
         g.add_argument("--task", default=None, metavar="TASK",
                        help="paper task of --profile paper|cpu: waymo-kitti, nuscenes-kitti, waymo-nuscenes "
                             "(default: from the formats)")
@@ -480,6 +480,10 @@ _BENCH_VAL_FRAMES = {"default": 900}
 
 
 #: ``wlst demo --task``: the simulated analogues of the paper's tasks (``wlst.sim.config.TASKS``).
+#: The names of :data:`wlst.selftrain.demo.PROFILES` (spelt out here so that building the parser
+#: does not import torch; ``tests/selftrain/test_demo_profile.py`` checks they agree).
+DEMO_PROFILES = ("tiny", "quick", "bench", "default")
+
 _DEMO_TASKS = {"waymo-kitti": "waymo_like->kitti_like", "waymo-nuscenes": "waymo_like->nuscenes_like",
                "nuscenes-kitti": "nuscenes_like->kitti_like"}
 
@@ -543,7 +547,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="the quick profile (a few minutes)")
     size.add_argument("--tiny", action="store_true", help="the CI smoke profile (about a minute; numbers are noise)")
-    size.add_argument("--profile", default="default", choices=("tiny", "quick", "bench", "default"),
+    size.add_argument("--profile", default="default", choices=DEMO_PROFILES,
                       help="profile by name (bench: quick with 16 pre-training epochs)")
     p.add_argument("--methods", default=None, help="comma list of methods (default: all six)")
     p.add_argument("--task", default=None, choices=list(_DEMO_TASKS),
@@ -572,7 +576,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "bootstrap std is about 1 point; the profile's own with quick and bench (120) and tiny (3))")
     p.add_argument("--bootstrap", type=int, default=200, metavar="N",
                    help="bootstrap resamples of the evaluation frames (default 200; 0: none)")
-    p.add_argument("--profile", default="bench", choices=("tiny", "quick", "bench", "default"),
+    p.add_argument("--profile", default="bench", choices=DEMO_PROFILES,
                    help="demo profile of every sub-run (default bench: the quick profile with 16 pre-training "
                         "epochs, whose detectors are trained enough to compare)")
     _common(p, out_default=None, data=False)
