@@ -16,7 +16,11 @@ each evaluated on the target validation split:
 
 Usage::
 
-    python benches/selftrain_label_ablation.py runs/demo [--init ros] [--modes pseudo,gt]
+    python benches/selftrain_label_ablation.py runs/demo [--init ros] [--modes pseudo,gt] \
+        [--set selftrain.object_rotation_p=0 --set selftrain.object_scaling=[1,1]]
+
+``--set`` overrides the run's config for the re-training (e.g. its target augmentation); the
+pseudo-labels and the start are the run's own.
 
 One thread, sequential; on the quick profile about 1.5 minutes per label set. Prints one line
 per set (AP R40 @0.7, moderate, KITTI-like targets).
@@ -34,7 +38,7 @@ import numpy as np
 import torch
 
 from wlst import iou_bev
-from wlst.config import from_dict
+from wlst.config import apply_overrides, from_dict
 from wlst.models.detector.api import DetectionTarget
 from wlst.models.detector.train import train_detector
 from wlst.selftrain.adapt.rounds import target_train_config
@@ -71,10 +75,12 @@ def main() -> None:
     ap.add_argument("--init", default="ros", help="pre-trained detector: ros, sn or plain (default ros)")
     ap.add_argument("--method", default="st3d", help="whose round-0 pseudo-labels (default st3d)")
     ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a field of the run's config for the re-training (repeatable)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     rd = RunDir(args.run)
-    cfg = from_dict(ExperimentConfig, rd.config())
+    cfg = apply_overrides(from_dict(ExperimentConfig, rd.config()), args.overrides)
     ctx = RunContext(cfg, rd, progress=False)
     start = args.run / "checkpoints" / f"detector_{args.init}" / "last.safetensors"
     s0, _ = evaluate(ctx, ctx.load_detector(start))

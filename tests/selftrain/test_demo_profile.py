@@ -71,15 +71,20 @@ def test_profile_overrides_come_after_the_task_settings(tmp_path: Path) -> None:
 
 
 def test_ring_range_sets_the_ring_target_detector(tmp_path: Path) -> None:
-    """A ring-view target gets the profile's ``ring_range`` (quick: the 51.2 m square, a
-    160 x 160 grid), the paper's square without one; a front target keeps the front range."""
+    """A ring-view target gets the profile's ``ring_range`` (quick: the 64 m square, a
+    200 x 200 grid, whose corners stay inside the profile's label range as the front grid's
+    do), the paper's square without one; a front target keeps the front range."""
     from wlst.models.detector.config import PAPER_RANGE
     from wlst.selftrain.demo import DEFAULT, QUICK_RANGE, QUICK_RING_RANGE
 
     ring = replace(QUICK, task="waymo_like->nuscenes_like").resolved(tmp_path)
     assert ring.data.target_protocol == "ring"
     assert ring.detector.pointpillars.pillars.point_range == QUICK_RING_RANGE
-    assert ring.detector.pointpillars.pillars.grid_size == (160, 160)
+    assert ring.detector.pointpillars.pillars.grid_size == (200, 200)
+    corner = float(np.hypot(QUICK_RING_RANGE[3], QUICK_RING_RANGE[4]))
+    front_corner = float(np.hypot(QUICK_RANGE[3], QUICK_RANGE[4]))
+    assert QUICK.scenes.max_label_range is not None
+    assert front_corner < QUICK.scenes.max_label_range and corner < QUICK.scenes.max_label_range
     assert QUICK.resolved(tmp_path).detector.pointpillars.pillars.point_range == QUICK_RANGE
     paper = replace(DEFAULT, task="waymo_like->nuscenes_like").resolved(tmp_path)
     assert paper.detector.pointpillars.pillars.point_range == PAPER_RANGE

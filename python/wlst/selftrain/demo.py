@@ -221,9 +221,13 @@ TINY = DemoProfile(
 QUICK_RANGE = (0.0, -20.48, -2.0, 40.96, 20.48, 4.0)
 
 #: The quick profile's detector range on a ring-view target (Waymo -> nuScenes): the
-#: 51.2 m x 51.2 m square around the car (a 160 x 160 grid of 0.32 m pillars, 1.56 x the
-#: front grid of :data:`QUICK_RANGE`, instead of the paper's 150.4 m square, 13.5 x).
-QUICK_RING_RANGE = (-25.6, -25.6, -2.0, 25.6, 25.6, 4.0)
+#: 64 m x 64 m square around the car (a 200 x 200 grid of 0.32 m pillars, 2.44 x the front
+#: grid of :data:`QUICK_RANGE`, instead of the paper's 150.4 m square, 13.5 x). Its corners
+#: reach 45.3 m, the profile's 46 m label range, as the front view's corners do (45.8 m), so
+#: the ring view scores the cars the profile labels; the 51.2 m square before it (until
+#: ``500c231``) left out every car beyond 25.6 m along the axes, the sparse ones (on one seed
+#: of the bench profile: Oracle 55.17 -> 50.42, Source Only 26.94 -> 25.32 AP_3D).
+QUICK_RING_RANGE = (-32.0, -32.0, -2.0, 32.0, 32.0, 4.0)
 
 #: The quick profile's pseudo-label score thresholds: its detector, trained for 240 steps,
 #: scores its best boxes 0.5-0.65 (the default profile's 1,000-step detector: up to 0.78), so
@@ -242,7 +246,7 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: range and the paper's thresholds for learnable models in that time: busier streets in both
 #: domains (parking on both sides, 70 % occupied: about 8 cars per frame in range instead of
 #: 3), labels and detector out to about 41-46 m (the ``small`` detector over the front
-#: 40.96 m x +-20.48 m; on a ring-view target the 51.2 m square around the car), 60 source
+#: 40.96 m x +-20.48 m; on a ring-view target the 64 m square around the car), 60 source
 #: frames, 180 target frames (60 weakly labelled + 120 for evaluation), 8 pre-training epochs
 #: (240 steps), the autolabeler at 128 points (3 + 16 epochs in batches of 16: at 256 points
 #: and 3 + 8 epochs, the same time, its box nets stayed undertrained and their recall at 3D
