@@ -109,3 +109,26 @@ def test_bench_profile_is_quick_with_longer_pretraining(tmp_path: Path) -> None:
         assert b["pretrain"].pop("epochs") == 16 and q["pretrain"].pop("epochs") == 8
         assert b == q
     assert BenchmarkSpec(tasks=("waymo-kitti",), methods=("oracle",), seeds=(0,)).profile == "bench"
+
+
+def test_bench_long_profile_is_bench_with_longer_schedules(tmp_path: Path) -> None:
+    """``--profile bench-long`` is ``--profile bench --set pretrain.epochs=24 --set
+    selftrain.epochs=10 --set selftrain.update_every=2`` (the command its measurement in
+    docs/demo-results.md ran), on every task, and nothing else."""
+    from wlst.config import to_dict
+    from wlst.selftrain.cli import DEMO_PROFILES
+    from wlst.selftrain.demo import BENCH, BENCH_LONG, PROFILES
+
+    assert PROFILES["bench-long"] is BENCH_LONG and "bench-long" in DEMO_PROFILES
+    sets = ["pretrain.epochs=24", "selftrain.epochs=10", "selftrain.update_every=2"]
+    for task in ("waymo_like->kitti_like", "waymo_like->nuscenes_like", "nuscenes_like->kitti_like"):
+        long = replace(BENCH_LONG, task=task).resolved(tmp_path)
+        assert long == replace(BENCH, task=task).resolved(tmp_path, sets)
+        assert long.selftrain.rounds_for() == 5 and long.pretrain.epochs == 24
+        b, q = to_dict(long), to_dict(replace(BENCH, task=task).resolved(tmp_path))
+        assert b["pretrain"].pop("epochs") == 24 and q["pretrain"].pop("epochs") == 16
+        assert (b["selftrain"].pop("epochs"), b["selftrain"].pop("update_every")) == (10, 2)
+        assert (q["selftrain"].pop("epochs"), q["selftrain"].pop("update_every")) == (2, 1)
+        assert b == q
+    assert (BENCH_LONG.source_frames, BENCH_LONG.target_frames, BENCH_LONG.overrides) == \
+        (BENCH.source_frames, BENCH.target_frames, BENCH.overrides)

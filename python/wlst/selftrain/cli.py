@@ -10,7 +10,7 @@ The experiment config comes from ``--config FILE`` (YAML or JSON: a ``configs/<t
 or another run's ``config.json``; ``--source`` / ``--target`` fill in its dataset folders), from
 the run directory (``--resume``), or, with ``--source`` / ``--target`` alone, from the task's
 config file ``configs/<task>/<profile>.yaml`` (``--profile paper`` by default, or ``cpu``; the
-task from ``--task`` or from the formats) or a demo profile (``--profile tiny|quick|bench|default``).
+task from ``--task`` or from the formats) or a demo profile (``--profile tiny|quick|bench|bench-long|default``).
 A ring-view target gets a 360-degree detector when the config's sees only the front
 (:func:`~wlst.selftrain.methods.ring_view_detector`). ``--set key=value`` overrides any field
 (``--set selftrain.epochs=10 --set detector.arch=centerpillars``); the effective config is
@@ -482,7 +482,7 @@ _BENCH_VAL_FRAMES = {"default": 900}
 #: ``wlst demo --task``: the simulated analogues of the paper's tasks (``wlst.sim.config.TASKS``).
 #: The names of :data:`wlst.selftrain.demo.PROFILES` (spelt out here so that building the parser
 #: does not import torch; ``tests/selftrain/test_demo_profile.py`` checks they agree).
-DEMO_PROFILES = ("tiny", "quick", "bench", "default")
+DEMO_PROFILES = ("tiny", "quick", "bench", "bench-long", "default")
 
 _DEMO_TASKS = {"waymo-kitti": "waymo_like->kitti_like", "waymo-nuscenes": "waymo_like->nuscenes_like",
                "nuscenes-kitti": "nuscenes_like->kitti_like"}
@@ -548,7 +548,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     size.add_argument("--quick", action="store_true", help="the quick profile (a few minutes)")
     size.add_argument("--tiny", action="store_true", help="the CI smoke profile (about a minute; numbers are noise)")
     size.add_argument("--profile", default="default", choices=DEMO_PROFILES,
-                      help="profile by name (bench: quick with 16 pre-training epochs)")
+                      help="profile by name (bench: quick with 16 pre-training epochs; bench-long: 24, and 10 "
+                           "self-training epochs)")
     p.add_argument("--methods", default=None, help="comma list of methods (default: all six)")
     p.add_argument("--task", default=None, choices=list(_DEMO_TASKS),
                    help="simulated task (default waymo-kitti; waymo-nuscenes is scored ring-view)")
@@ -573,7 +574,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help=f"comma list of fusions for --fusion-task (default {','.join(FUSIONS[1:4])})")
     p.add_argument("--val-frames", type=int, default=None, metavar="N",
                    help="evaluation frames per target (default: 900 with --profile default, where the AP_3D "
-                        "bootstrap std is about 1 point; the profile's own with quick and bench (120) and tiny (3))")
+                        "bootstrap std is about 1 point; the profile's own with quick, bench and bench-long (120) and "
+                        "tiny (3))")
     p.add_argument("--bootstrap", type=int, default=200, metavar="N",
                    help="bootstrap resamples of the evaluation frames (default 200; 0: none)")
     p.add_argument("--profile", default="bench", choices=DEMO_PROFILES,

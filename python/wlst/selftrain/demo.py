@@ -6,6 +6,10 @@ by :meth:`DemoProfile.config_for`). Profiles:
 
 * :data:`DEFAULT` — ``wlst demo``: about half an hour on a 2-core CPU;
 * :data:`QUICK` — ``wlst demo --quick``: a few minutes, a first look;
+* :data:`BENCH` — ``--profile bench``, ``wlst benchmark``'s default: the quick profile with
+  detectors trained twice as long;
+* :data:`BENCH_LONG` — ``--profile bench-long``: the bench profile with longer pre-training
+  and self-training;
 * :data:`TINY` — ``wlst demo --tiny``: a smoke test of every stage (CI); its numbers mean
   nothing.
 
@@ -43,8 +47,8 @@ from wlst.selftrain.methods import (
     ring_view_detector,
 )
 
-__all__ = ["BENCH", "DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE", "QUICK_THRESHOLDS", "TINY", "SceneChange",
-           "demo_data_config", "run_demo", "simulate_task"]
+__all__ = ["BENCH", "BENCH_LONG", "DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE",
+           "QUICK_THRESHOLDS", "TINY", "SceneChange", "demo_data_config", "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
 
@@ -88,7 +92,7 @@ class DemoProfile:
     """One ``wlst demo`` setting.
 
     Attributes:
-        name: ``"default"``, ``"quick"``, ``"bench"``, ``"tiny"`` (or your own).
+        name: ``"default"``, ``"quick"``, ``"bench"``, ``"bench-long"``, ``"tiny"`` (or your own).
         task: a :data:`wlst.sim.config.TASKS` name (source -> target).
         source_frames: simulated source frames (all used for training).
         target_frames: simulated target frames, split into training (weakly labelled) and
@@ -302,7 +306,20 @@ DEFAULT = DemoProfile(
     ),
 )
 
-PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, BENCH, TINY)}
+#: ``--profile bench-long``: the bench profile with 24 pre-training epochs (720 steps) and ten
+#: self-training epochs in five rounds of two (WLST: five rounds, its autolabeler re-trained
+#: 1 + 1 epochs in each) instead of 16 and two; everything else is the bench profile's. On
+#: waymo-kitti over three seeds (``docs/demo-results.md``) WLST leads SN and ST3D (w/ SN) in
+#: AP_BEV with 95 % confidence (+7.9 and +5.3, paired by seed) and has the best mean AP_3D of
+#: the adaptation methods (56.87, Oracle 70.12 +- 4.02); with the bench profile's shorter
+#: schedules no interval excluded 0. It costs about 1,140 CPU s per task and seed on the
+#: faster EPYC, against the bench profile's 700, and its Source Only and Oracle seed std
+#: (3.6, 4.0 AP_3D) are over the 2 that the bench profile meets.
+BENCH_LONG = replace(BENCH, name="bench-long", experiment=replace(
+    BENCH.experiment, pretrain=replace(BENCH.experiment.pretrain, epochs=24),
+    selftrain=replace(BENCH.experiment.selftrain, epochs=10, update_every=2)))
+
+PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, BENCH, BENCH_LONG, TINY)}
 
 
 def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,
