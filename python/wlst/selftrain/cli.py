@@ -479,11 +479,11 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 _BENCH_VAL_FRAMES = {"default": 900}
 
 
-#: ``wlst demo --task``: the simulated analogues of the paper's tasks (``wlst.sim.config.TASKS``).
 #: The names of :data:`wlst.selftrain.demo.PROFILES` (spelt out here so that building the parser
 #: does not import torch; ``tests/selftrain/test_demo_profile.py`` checks they agree).
 DEMO_PROFILES = ("tiny", "quick", "bench", "bench-long", "default")
 
+#: ``wlst demo --task``: the simulated analogues of the paper's tasks (``wlst.sim.config.TASKS``).
 _DEMO_TASKS = {"waymo-kitti": "waymo_like->kitti_like", "waymo-nuscenes": "waymo_like->nuscenes_like",
                "nuscenes-kitti": "nuscenes_like->kitti_like"}
 
