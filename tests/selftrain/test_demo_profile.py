@@ -75,7 +75,7 @@ def test_ring_range_sets_the_ring_target_detector(tmp_path: Path) -> None:
     200 x 200 grid, whose corners stay inside the profile's label range as the front grid's
     do), the paper's square without one; a front target keeps the front range."""
     from wlst.models.detector.config import PAPER_RANGE
-    from wlst.selftrain.demo import DEFAULT, QUICK_RANGE, QUICK_RING_RANGE
+    from wlst.selftrain.demo import FULL, QUICK_RANGE, QUICK_RING_RANGE
 
     ring = replace(QUICK, task="waymo_like->nuscenes_like").resolved(tmp_path)
     assert ring.data.target_protocol == "ring"
@@ -86,7 +86,7 @@ def test_ring_range_sets_the_ring_target_detector(tmp_path: Path) -> None:
     assert QUICK.scenes.max_label_range is not None
     assert front_corner < QUICK.scenes.max_label_range and corner < QUICK.scenes.max_label_range
     assert QUICK.resolved(tmp_path).detector.pointpillars.pillars.point_range == QUICK_RANGE
-    paper = replace(DEFAULT, task="waymo_like->nuscenes_like").resolved(tmp_path)
+    paper = replace(FULL, task="waymo_like->nuscenes_like").resolved(tmp_path)
     assert paper.detector.pointpillars.pillars.point_range == PAPER_RANGE
     with pytest.raises(FieldError, match="ring_range"):
         replace(QUICK, ring_range=(0.0, 1.0))  # type: ignore[arg-type]
@@ -132,3 +132,20 @@ def test_bench_long_profile_is_bench_with_longer_schedules(tmp_path: Path) -> No
         assert b == q
     assert (BENCH_LONG.source_frames, BENCH_LONG.target_frames, BENCH_LONG.overrides) == \
         (BENCH.source_frames, BENCH.target_frames, BENCH.overrides)
+
+
+def test_wlst_demo_runs_the_bench_long_profile_by_default() -> None:
+    """``wlst demo`` without a profile flag runs :data:`DEFAULT`, the bench-long profile;
+    ``--profile full`` the calibrated full-size scenes it replaced."""
+    from wlst.cli import build_parser
+    from wlst.selftrain.cli import DEMO_DEFAULT_PROFILE
+    from wlst.selftrain.demo import BENCH_LONG, DEFAULT, FULL, PROFILES
+
+    assert DEFAULT is BENCH_LONG and PROFILES[DEMO_DEFAULT_PROFILE] is DEFAULT
+    parser = build_parser()
+    assert parser.parse_args(["demo"]).profile == "bench-long"
+    assert parser.parse_args(["demo", "--profile", "full"]).profile == "full"
+    assert PROFILES["full"] is FULL and (FULL.source_frames, FULL.target_frames) == (250, 300)
+    assert FULL.scenes == SceneChange()  # the calibrated presets, unchanged
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--profile", "default"])

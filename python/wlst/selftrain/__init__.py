@@ -9,7 +9,7 @@
   (one class per method, registered by kind), :mod:`~wlst.selftrain.evaluation` and
   :mod:`~wlst.selftrain.results`; every key of a run directory comes from
   :mod:`~wlst.selftrain.keys`; DDP-aware;
-* :mod:`~wlst.selftrain.demo` — ``wlst demo``'s typed profiles (``TINY``, ``QUICK``, ``DEFAULT``);
+* :mod:`~wlst.selftrain.demo` — ``wlst demo``'s typed profiles (``TINY``, ``QUICK``, ``BENCH``, ``BENCH_LONG`` = ``DEFAULT``, ``FULL``);
 * :mod:`~wlst.selftrain.run_dir`, :mod:`~wlst.selftrain.store`, :mod:`~wlst.selftrain.plots`,
   :mod:`~wlst.selftrain.report`, :mod:`~wlst.selftrain.services` — run directories,
   pseudo-label files (and KITTI export), figures, tables, ``log.txt`` and TensorBoard;

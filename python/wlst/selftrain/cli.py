@@ -476,12 +476,15 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 #: ``wlst benchmark --val-frames`` default per profile: measured AP_3D bootstrap std 6.5-6.8 on 20
 #: kitti_like evaluation frames (quick profile, AP_3D 18-25), so ~20 x 6.8^2 = 925 frames for 1 point.
-_BENCH_VAL_FRAMES = {"default": 900}
+_BENCH_VAL_FRAMES = {"full": 900}
 
 
 #: The names of :data:`wlst.selftrain.demo.PROFILES` (spelt out here so that building the parser
 #: does not import torch; ``tests/selftrain/test_demo_profile.py`` checks they agree).
-DEMO_PROFILES = ("tiny", "quick", "bench", "bench-long", "default")
+DEMO_PROFILES = ("tiny", "quick", "bench", "bench-long", "full")
+
+#: ``wlst demo``'s profile when none is named (:data:`wlst.selftrain.demo.DEFAULT`'s name).
+DEMO_DEFAULT_PROFILE = "bench-long"
 
 #: ``wlst demo --task``: the simulated analogues of the paper's tasks (``wlst.sim.config.TASKS``).
 _DEMO_TASKS = {"waymo-kitti": "waymo_like->kitti_like", "waymo-nuscenes": "waymo_like->nuscenes_like",
@@ -542,14 +545,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        description="Simulate the waymo_like -> kitti_like task, pre-train (shared), run Source Only, "
                                    "SN, ST3D, ST3D (w/ SN), WLST and Oracle, print the results table with the closed "
                                    "gap and the pseudo-label quality table, write DIR/results.json and plots. "
-                                   "Default: about 30 minutes on a 2-core CPU; --quick: a few minutes.",
+                                   "Default (--profile bench-long): about 10 minutes on a 2-core CPU; --quick: a few "
+                                   "minutes; --profile full: the calibrated scenes at full size, over half an hour.",
                        formatter_class=fmt)
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="the quick profile (a few minutes)")
     size.add_argument("--tiny", action="store_true", help="the CI smoke profile (about a minute; numbers are noise)")
-    size.add_argument("--profile", default="default", choices=DEMO_PROFILES,
-                      help="profile by name (bench: quick with 16 pre-training epochs; bench-long: 24, and 10 "
-                           "self-training epochs)")
+    size.add_argument("--profile", default=DEMO_DEFAULT_PROFILE, choices=DEMO_PROFILES,
+                      help="profile by name (default bench-long: the quick profile's scenes with 24 pre-training "
+                           "and 10 self-training epochs; bench: 16 and 2; full: 250 source frames of the "
+                           "calibrated scenes at the paper's range)")
     p.add_argument("--methods", default=None, help="comma list of methods (default: all six)")
     p.add_argument("--task", default=None, choices=list(_DEMO_TASKS),
                    help="simulated task (default waymo-kitti; waymo-nuscenes is scored ring-view)")
@@ -573,7 +578,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--fusions", default=None,
                    help=f"comma list of fusions for --fusion-task (default {','.join(FUSIONS[1:4])})")
     p.add_argument("--val-frames", type=int, default=None, metavar="N",
-                   help="evaluation frames per target (default: 900 with --profile default, where the AP_3D "
+                   help="evaluation frames per target (default: 900 with --profile full, where the AP_3D "
                         "bootstrap std is about 1 point; the profile's own with quick, bench and bench-long (120) and "
                         "tiny (3))")
     p.add_argument("--bootstrap", type=int, default=200, metavar="N",

@@ -4,12 +4,14 @@ A :class:`DemoProfile` says how many frames to simulate for the task's two domai
 to train (an :class:`~wlst.selftrain.methods.ExperimentConfig` whose data roots are filled in
 by :meth:`DemoProfile.config_for`). Profiles:
 
-* :data:`DEFAULT` — ``wlst demo``: about half an hour on a 2-core CPU;
+* :data:`DEFAULT` — ``wlst demo``'s profile when none is named: :data:`BENCH_LONG`;
+* :data:`FULL` — ``--profile full``: the calibrated scenes at full size (250 source frames,
+  about 3 cars per frame, the paper's 70 m range): over half an hour on a 2-core CPU;
 * :data:`QUICK` — ``wlst demo --quick``: a few minutes, a first look;
 * :data:`BENCH` — ``--profile bench``, ``wlst benchmark``'s default: the quick profile with
   detectors trained twice as long;
-* :data:`BENCH_LONG` — ``--profile bench-long``: the bench profile with longer pre-training
-  and self-training;
+* :data:`BENCH_LONG` — ``wlst demo`` (``--profile bench-long``): the bench profile with longer
+  pre-training and self-training, about 10 minutes on a 2-core CPU;
 * :data:`TINY` — ``wlst demo --tiny``: a smoke test of every stage (CI); its numbers mean
   nothing.
 
@@ -47,7 +49,7 @@ from wlst.selftrain.methods import (
     ring_view_detector,
 )
 
-__all__ = ["BENCH", "BENCH_LONG", "DEFAULT", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE",
+__all__ = ["BENCH", "BENCH_LONG", "DEFAULT", "FULL", "DemoProfile", "PAPER_TASKS", "PROFILES", "QUICK", "QUICK_RANGE",
            "QUICK_THRESHOLDS", "TINY", "SceneChange", "demo_data_config", "run_demo", "simulate_task"]
 
 _PLACEHOLDER = DataConfig("<DIR>/data/source", "<DIR>/data/target")
@@ -92,7 +94,7 @@ class DemoProfile:
     """One ``wlst demo`` setting.
 
     Attributes:
-        name: ``"default"``, ``"quick"``, ``"bench"``, ``"bench-long"``, ``"tiny"`` (or your own).
+        name: ``"full"``, ``"quick"``, ``"bench"``, ``"bench-long"``, ``"tiny"`` (or your own).
         task: a :data:`wlst.sim.config.TASKS` name (source -> target).
         source_frames: simulated source frames (all used for training).
         target_frames: simulated target frames, split into training (weakly labelled) and
@@ -234,7 +236,7 @@ QUICK_RANGE = (0.0, -20.48, -2.0, 40.96, 20.48, 4.0)
 QUICK_RING_RANGE = (-32.0, -32.0, -2.0, 32.0, 32.0, 4.0)
 
 #: The quick profile's pseudo-label score thresholds: its detector, trained for 240 steps,
-#: scores its best boxes 0.5-0.65 (the default profile's 1,000-step detector: up to 0.78), so
+#: scores its best boxes 0.5-0.65 (the full profile's 1,000-step detector: up to 0.78), so
 #: the paper's 0.6 keeps almost nothing (measured: 6 of the ROS detector's boxes on 60 target
 #: frames) and the re-trained detector collapses to no detection. Every positive threshold of
 #: the self-training methods is 0.4 and every negative 0.15 here (WLST's ``t_score``, ST3D's
@@ -255,7 +257,7 @@ QUICK_THRESHOLDS: tuple[str, ...] = (
 #: (240 steps), the autolabeler at 128 points (3 + 16 epochs in batches of 16: at 256 points
 #: and 3 + 8 epochs, the same time, its box nets stayed undertrained and their recall at 3D
 #: IoU 0.7 ranged 3-16 % over initialisations), two self-training epochs (WLST: two rounds of
-#: one, its autolabeler re-trained 1 + 1 epochs per round instead of the default profile's
+#: one, its autolabeler re-trained 1 + 1 epochs per round instead of the full profile's
 #: 2 + 5: on seed 0, 35 s less for WLST 16.24 instead of 16.49 AP_3D), and the thresholds of
 #: :data:`QUICK_THRESHOLDS`.
 QUICK = DemoProfile(
@@ -282,19 +284,22 @@ QUICK = DemoProfile(
 #: gave 5.83, and a higher peak learning rate (6e-3) 8.45, so it is the passes over the data
 #: that count (``docs/demo-results.md``). Everything else is the quick profile's, its score
 #: thresholds included (the 480-step ROS detector scores 65 boxes >= 0.6 on the 60 target
-#: frames, 14 % of their cars; the default profile's 1,000-step one 43 %). About 6.5 minutes
+#: frames, 14 % of their cars; the full profile's 1,000-step one 43 %). About 6.5 minutes
 #: per task and seed on two idle cores of a 2.45 GHz-class EPYC (700 CPU s), against the
 #: quick profile's 4.
 BENCH = replace(QUICK, name="bench", experiment=replace(QUICK.experiment,
                                                          pretrain=replace(QUICK.experiment.pretrain, epochs=16)))
 
-#: ``wlst demo``: the comparison in about half an hour of two idle cores: the detector's
-#: ``small`` preset (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250
-#: source frames), the autolabeler at 256 points (4 segmentation + 12 box epochs; re-trained
+#: ``wlst demo --profile full`` (``wlst demo``'s default until ``a5440cc``): the calibrated
+#: domains at full size, in about 21 minutes of two idle cores of a 2.45 GHz-class EPYC (about
+#: 35 on the 2.0 GHz kind, estimated from the CPU time): the detector's ``small`` preset
+#: (two-stage, bf16 where the CPU has it), 8 pre-training epochs (1,000 steps on 250 source
+#: frames), the autolabeler at 256 points (4 segmentation + 12 box epochs; re-trained
 #: 2 + 5 epochs per WLST round), three self-training rounds of two epochs per method on 200
-#: target frames, 100 target frames for evaluation.
-DEFAULT = DemoProfile(
-    name="default", source_frames=250, target_frames=300, target_val_fraction=1 / 3,
+#: target frames, 100 target frames for evaluation. Its detectors are undertrained: on seed 0
+#: the Oracle (47.05 AP_3D) is below SN (60.54) and ST3D (w/ SN) (63.29); README.
+FULL = DemoProfile(
+    name="full", source_frames=250, target_frames=300, target_val_fraction=1 / 3,
     experiment=ExperimentConfig(
         data=_PLACEHOLDER,
         detector=DetectorChoice(),
@@ -306,7 +311,8 @@ DEFAULT = DemoProfile(
     ),
 )
 
-#: ``--profile bench-long``: the bench profile with 24 pre-training epochs (720 steps) and ten
+#: ``wlst demo`` (``--profile bench-long``, :data:`DEFAULT`): the bench profile with 24
+#: pre-training epochs (720 steps) and ten
 #: self-training epochs in five rounds of two (WLST: five rounds, its autolabeler re-trained
 #: 1 + 1 epochs in each) instead of 16 and two; everything else is the bench profile's. On
 #: waymo-kitti over three seeds (``docs/demo-results.md``) WLST leads SN and ST3D (w/ SN) in
@@ -314,12 +320,18 @@ DEFAULT = DemoProfile(
 #: the adaptation methods (56.87, Oracle 70.12 +- 4.02); with the bench profile's shorter
 #: schedules no interval excluded 0. It costs about 1,140 CPU s per task and seed on the
 #: faster EPYC, against the bench profile's 700, and its Source Only and Oracle seed std
-#: (3.6, 4.0 AP_3D) are over the 2 that the bench profile meets.
+#: (3.6, 4.0 AP_3D) are over the 2 that the bench profile meets. The whole ``wlst demo`` took
+#: 549 s (977 CPU s) on two idle cores of a Zen 5 EPYC, where it trains in bfloat16.
 BENCH_LONG = replace(BENCH, name="bench-long", experiment=replace(
     BENCH.experiment, pretrain=replace(BENCH.experiment.pretrain, epochs=24),
     selftrain=replace(BENCH.experiment.selftrain, epochs=10, update_every=2)))
 
-PROFILES: dict[str, DemoProfile] = {p.name: p for p in (DEFAULT, QUICK, BENCH, BENCH_LONG, TINY)}
+#: ``wlst demo``'s profile when none is named (``--profile`` / ``--quick`` / ``--tiny``): the
+#: bench-long profile, whose detectors are trained (its Oracle the top row on the KITTI-like
+#: tasks) in about 10 minutes of two idle cores (README, "Results of wlst demo").
+DEFAULT = BENCH_LONG
+
+PROFILES: dict[str, DemoProfile] = {p.name: p for p in (FULL, QUICK, BENCH, BENCH_LONG, TINY)}
 
 
 def simulate_task(profile: DemoProfile, out: str | Path, progress: bool = True,

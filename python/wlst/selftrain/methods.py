@@ -207,7 +207,7 @@ class SelfTrainSchedule:
             release (:class:`~wlst.models.autolabeler.FinetuneConfig`'s defaults). One box epoch
             is too few: the first fine-tuning epoch, with the batch norms moving to the target's
             statistics, makes the autolabeler worse before the next ones make it better (on the
-            default demo's round-0 fused labels, R @0.7 of its target boxes 26.9 -> 14.5 % after
+            full demo profile's round-0 fused labels, R @0.7 of its target boxes 26.9 -> 14.5 % after
             1 + 1 epochs, -> 35.9 % after 2 + 5), and with 1 + 1 per round WLST's autolabeler
             and detector ran away together there (``docs/demo-results.md``).
     """
@@ -282,7 +282,7 @@ class DataConfig:
             the whole scan, every car behind or beside the camera (three quarters of the
             points of the simulated ``kitti_like`` scans) is trained as background by the
             oracle and by WLST, whose pseudo-labels need a 2D box. Waymo-format domains keep
-            their whole scan (their labels cover it). Measured on the default demo (README):
+            their whole scan (their labels cover it). Measured on the full demo profile (README):
             with the crop the oracle is 5.2 AP_3D lower (cars at the image edge keep part of
             their points) and WLST 3.3 higher; the target stages run 40-50 % faster.
     """

@@ -12,7 +12,7 @@ the first unfinished stage (and inside it at its first unfinished step).
 Costs are detector frame passes: source pre-training ``epochs x frames``; the autolabeler
 half a pass per frame and epoch; ST3D 1.1 and WLST 1.6 passes per target frame and epoch
 (pseudo-labelling, and WLST's autolabeler labelling and re-training); an evaluation 0.2 per
-validation frame — ratios measured on the default demo.
+validation frame — ratios measured on the full demo profile.
 """
 
 from __future__ import annotations

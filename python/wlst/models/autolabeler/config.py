@@ -130,15 +130,15 @@ class FinetuneConfig:
             PointRCNN ignores a 0.2 m band around its boxes, so that a pseudo box a little
             too small does not teach the segmentation that the object's roof, wheels and
             ends are background. 0 (the default, the release's rule) turns the band off; on
-            the default demo 0.2 m did not change WLST's outcome (``docs/demo-results.md``).
+            the full demo profile 0.2 m did not change WLST's outcome (``docs/demo-results.md``).
         freeze_batchnorm: re-train with every batch norm in evaluation mode: normalised with
             the running statistics of the source training, which stay as they are (scales and
             shifts still train), as detectors are often fine-tuned on small data (detectron2's
             ``FrozenBatchNorm``). Off by default: it removes the dip of the first fine-tuning
-            epoch (on the default demo's round-0 fused labels R @0.7 of all its target boxes
+            epoch (on the full demo profile's round-0 fused labels R @0.7 of all its target boxes
             after 1 + 1 epochs 35.5 % instead of 14.5 %) but keeps the IoU head's source
             calibration, so more over-confident boxes pass the fusion's threshold, and WLST on
-            the default demo ends no better (45.82 / 42.00 AP_3D with 1 + 1 / 2 + 5 epochs
+            the full demo profile ends no better (45.82 / 42.00 AP_3D with 1 + 1 / 2 + 5 epochs
             against 44.41 with training-mode batch norms and 2 + 5; ``docs/demo-results.md``).
         box_epochs: epochs of box-net re-training per call.
         box_lr: Adam learning rate of the box nets (the caller may pass a per-round value, e.g.
@@ -202,7 +202,7 @@ class AutolabelerConfig:
             removed the nets no longer know where the ground is, and the masked points'
             lowest return (wheels, sills, occlusion) is a poor guide to a car's bottom, so
             they take the height from the source's proportions. Off by default: on the
-            default demo it made the target boxes' height error -0.11 m instead of -0.19 m
+            full demo profile it made the target boxes' height error -0.11 m instead of -0.19 m
             but their recall @0.7 21 % instead of 27 % (``docs/demo-results.md``).
         cascade: run the second box net in the first box's frame (switch 3); off = one stage.
         use_rgb: append the pixel colour (3 channels in [0, 1]) of each point's projection

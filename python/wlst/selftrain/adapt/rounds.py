@@ -137,7 +137,7 @@ class SelfTraining(Method):
 
     pseudo_labels: ClassVar[bool] = True
     #: Detector frame passes per target frame and epoch (pseudo-labelling included; measured
-    #: on the default demo), for the stage costs.
+    #: on the full demo profile), for the stage costs.
     passes_per_epoch: ClassVar[float] = 1.1
 
     @classmethod

@@ -143,7 +143,7 @@ class WLST(SelfTraining):
                                            progress=ctx.progress)
             # the autolabeler keeps its own (lower) box learning rate, following the detector's
             # per-round envelope: the detector's 1e-3 peak degraded it (R@0.7 of its target
-            # boxes 25 -> 14 in one round of the default demo)
+            # boxes 25 -> 14 in one round of the full demo profile)
             box_lr = fcfg.box_lr * round_lr(ctx.cfg, r, rounds) / sched.lr
             logs = al.finetune(ctx.data.target_train(), boxes, scores, config=fcfg, box_lr=box_lr, round_index=r)
             ctx.phase_logs(step, logs)
