@@ -42,3 +42,4 @@ selftrain:
   update_every: 5
   lr: 0.001
   batch_size: 4
+  freeze_batchnorm: false   # the release trains its batch norms in training mode (batches of 4 per GPU)

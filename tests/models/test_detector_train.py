@@ -211,6 +211,49 @@ def test_resume_equals_uninterrupted(tmp_path):
                        out_dir=tmp_path / "b", resume=True)
 
 
+def test_freeze_batchnorm_keeps_the_running_statistics():
+    """``freeze_batchnorm``: the batch norms' running statistics (and batch counters) are the
+    ones the model came with, every batch norm is in eval mode during the steps, while the
+    weights (batch-norm scales and shifts included) train and the loss falls; without it the
+    statistics move."""
+    frames = synth_frames(8)
+    torch.manual_seed(0)
+    base = PointPillars(tiny_pillars_config())
+    train_detector(base, frames, config=DetectorTrainConfig(epochs=4, batch_size=4, lr=5e-3, progress=False))
+    bn_keys = [k for k in base.state_dict() if k.endswith(("running_mean", "running_var", "num_batches_tracked"))]
+    assert bn_keys
+    start = {k: v.clone() for k, v in base.state_dict().items()}
+
+    seen_modes: list[bool] = []
+
+    def record(module, args):
+        seen_modes.append(module.training)
+
+    def fine_tune(freeze: bool) -> tuple[PointPillars, list[float]]:
+        m = PointPillars(tiny_pillars_config())
+        m.load_state_dict(start)
+        hooks = [b.register_forward_pre_hook(record) for b in m.modules()
+                 if isinstance(b, torch.nn.modules.batchnorm._BatchNorm)]
+        res = train_detector(m, synth_frames(8, seed=5), config=DetectorTrainConfig(
+            epochs=6, batch_size=4, lr=2e-3, progress=False, freeze_batchnorm=freeze))
+        for h in hooks:
+            h.remove()
+        return m, [h["loss"] for h in res.history]
+
+    frozen, losses = fine_tune(True)
+    assert seen_modes and not any(seen_modes)  # every batch-norm call in eval mode
+    sd = frozen.state_dict()
+    for k in bn_keys:
+        assert torch.equal(sd[k], start[k]), k
+    scales = [k for k in sd if k.endswith(".weight") and k.replace(".weight", ".running_mean") in sd]
+    assert scales and any(not torch.equal(sd[k], start[k]) for k in scales)  # scales still train
+    assert losses[-1] < losses[0]
+    seen_modes.clear()
+    moving, _ = fine_tune(False)
+    assert seen_modes and all(seen_modes)
+    assert any(not torch.equal(moving.state_dict()[k], start[k]) for k in bn_keys if "running" in k)
+
+
 def test_train_rejects_bad_input():
     model = PointPillars(tiny_pillars_config())
     with pytest.raises(InvalidInputError, match="no frames"):

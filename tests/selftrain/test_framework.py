@@ -326,6 +326,19 @@ def test_autolabeler_retraining_targets(exp: Experiment, tmp_path: Path) -> None
     np.testing.assert_array_equal(boxes[0], b[:1])  # the fused labels (paper)
 
 
+def test_round_training_freezes_the_batch_norms_by_default(tiny_root: Path, tmp_path: Path) -> None:
+    """Every self-training round re-trains the detector with frozen batch norms unless
+    ``selftrain.freeze_batchnorm`` is off; the pre-training keeps them training."""
+    from wlst.config import apply_overrides
+    from wlst.selftrain.adapt.rounds import target_train_config
+
+    for sets, want in (((), True), (("selftrain.freeze_batchnorm=false",), False)):
+        cfg = apply_overrides(tiny_config(tiny_root, ("st3d",)), list(sets))
+        e = Experiment(cfg, tmp_path / f"run{want}", progress=False, log=lambda s: None)
+        assert target_train_config(e.ctx, 0, 1, 0, 2).freeze_batchnorm is want
+        assert cfg.pretrain.train_config(None, seed=0, progress=False).freeze_batchnorm is False
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["wlst_clocs", "wlst_released", "wlst_bayesian"])
 def test_variant_runs_end_to_end(tiny_root: Path, tmp_path: Path, method: str) -> None:

@@ -210,6 +210,16 @@ class SelfTrainSchedule:
             full demo profile's round-0 fused labels, R @0.7 of its target boxes 26.9 -> 14.5 % after
             1 + 1 epochs, -> 35.9 % after 2 + 5), and with 1 + 1 per round WLST's autolabeler
             and detector ran away together there (``docs/demo-results.md``).
+        freeze_batchnorm: the detector's re-training keeps its batch norms in evaluation mode:
+            they normalise with the pre-trained detector's running statistics, which stay as
+            they are (scales and shifts still train; :attr:`~wlst.models.detector.train.
+            DetectorTrainConfig.freeze_batchnorm`). In training mode a round of small target
+            batches replaces those statistics, and the detector does not survive the change:
+            re-estimated on the 60 target frames alone (no weight changed) the bench-long ROS
+            detector falls from 59.26 to 2.01 AP_3D. One ST3D round from it (bench-long
+            waymo-kitti, seeds 0-3; ``docs/demo-results.md``) on every ground-truth car:
+            60.50 -> 69.75 AP_3D (mean) with the statistics frozen; on ST3D's pseudo-labels
+            45.81 -> 53.37. Off: the released code's training-mode batch norms.
     """
 
     epochs: int = 50
@@ -225,6 +235,7 @@ class SelfTrainSchedule:
     world_scaling: tuple[float, float] = (0.97, 1.03)
     autolabeler_seg_epochs: int = 2
     autolabeler_box_epochs: int = 5
+    freeze_batchnorm: bool = True
 
     def __post_init__(self) -> None:
         check_int(self, "epochs", 1)
@@ -240,6 +251,7 @@ class SelfTrainSchedule:
         check_interval(self, "world_scaling", 0, lo_open=True)
         check_int(self, "autolabeler_seg_epochs", 0)
         check_int(self, "autolabeler_box_epochs", 0)
+        check_bool(self, "freeze_batchnorm")
 
     def rounds_for(self, update_every: int | None = None) -> int:
         """Number of pseudo-label rounds with interval ``update_every`` (default: the
@@ -370,13 +382,14 @@ class DetectorSchedule:
         return (*steps, WorldRotation(self.world_rotation), WorldScaling(*self.world_scaling))
 
     def train_config(self, augment: Any, *, seed: int, progress: bool, epochs: int | None = None,
-                     lr: float | None = None, batch_size: int | None = None) -> DetectorTrainConfig:
+                     lr: float | None = None, batch_size: int | None = None,
+                     freeze_batchnorm: bool = False) -> DetectorTrainConfig:
         """The :class:`DetectorTrainConfig` of one training call with pipeline ``augment``."""
         return DetectorTrainConfig(
             epochs=self.epochs if epochs is None else epochs, batch_size=batch_size or self.batch_size,
             lr=lr or self.lr, weight_decay=self.weight_decay, grad_clip=self.grad_clip, seed=seed,
             num_threads=self.num_threads, augment=augment, bf16=self.use_bf16(), skip_empty=self.skip_empty,
-            progress=progress)
+            freeze_batchnorm=freeze_batchnorm, progress=progress)
 
     def use_bf16(self) -> bool:
         """``bf16`` resolved for this machine."""

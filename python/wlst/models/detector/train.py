@@ -123,6 +123,11 @@ class DetectorTrainConfig:
             pseudo-labeller left empty as pure background, which drives a weak detector's
             confidence down and its pseudo-labels to nothing in the next round. Where no
             frame has a box at all, samples are used as they are.
+        freeze_batchnorm: train with every batch norm in evaluation mode: it normalises with
+            the running statistics the model came with, which stay as they are (its scale and
+            shift still train), as detectors are fine-tuned on small batches (detectron2's
+            ``FrozenBatchNorm``). For fine-tuning a pre-trained model; off for training from
+            scratch.
         keep_epoch_checkpoints: also keep ``epoch_XXX.safetensors`` per epoch.
         progress: tqdm progress bars (rank 0).
     """
@@ -143,6 +148,7 @@ class DetectorTrainConfig:
     ignore_names: tuple[str, ...] = ("Van",)
     bf16: bool = False
     skip_empty: bool = True
+    freeze_batchnorm: bool = False
     keep_epoch_checkpoints: bool = False
     progress: bool = True
 
@@ -424,6 +430,10 @@ def train_detector(
     t_start = time.perf_counter()
     frames_seen = 0
     net.train()
+    if cfg.freeze_batchnorm:
+        for m in core.modules():
+            if isinstance(m, nn.modules.batchnorm._BatchNorm):
+                m.eval()
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)

@@ -53,7 +53,8 @@ def round_lr(cfg: ExperimentConfig, r: int, rounds: int) -> float:
 def target_train_config(ctx: RunContext, epoch0: int, epochs: int, r: int, rounds: int) -> Any:
     """Detector training settings of round ``r`` (starting at epoch ``epoch0``): the target
     augmentation widened by CDA as at ``epoch0`` (object scaling of the positive pseudo boxes,
-    object rotation, flip, world rotation and scaling), the round's learning-rate peak and seed."""
+    object rotation, flip, world rotation and scaling), the round's learning-rate peak and seed,
+    the batch norms frozen unless ``selftrain.freeze_batchnorm`` is off."""
     from wlst.data.augment import Compose, Curriculum, ObjectRotation, ObjectScaling, RandomFlip, WorldRotation, WorldScaling
 
     cfg = ctx.cfg
@@ -64,7 +65,8 @@ def target_train_config(ctx: RunContext, epoch0: int, epochs: int, r: int, round
                     WorldRotation(s.world_rotation), WorldScaling(*s.world_scaling)))
     aug = Curriculum(base, epochs=s.cda_epochs, factor=s.cda_factor).at_epoch(epoch0)
     return cfg.pretrain.train_config(aug, seed=cfg.seed + 1000 * (r + 1), progress=ctx.progress, epochs=epochs,
-                                     lr=round_lr(cfg, r, rounds), batch_size=s.batch_size)
+                                     lr=round_lr(cfg, r, rounds), batch_size=s.batch_size,
+                                     freeze_batchnorm=s.freeze_batchnorm)
 
 
 def _pct_text(x: float) -> str:
