@@ -312,16 +312,14 @@ FULL = DemoProfile(
 )
 
 #: ``wlst demo`` (``--profile bench-long``, :data:`DEFAULT`): the bench profile with 24
-#: pre-training epochs (720 steps) and ten
-#: self-training epochs in five rounds of two (WLST: five rounds, its autolabeler re-trained
-#: 1 + 1 epochs in each) instead of 16 and two; everything else is the bench profile's. On
-#: waymo-kitti over three seeds (``docs/demo-results.md``) WLST leads SN and ST3D (w/ SN) in
-#: AP_BEV with 95 % confidence (+7.9 and +5.3, paired by seed) and has the best mean AP_3D of
-#: the adaptation methods (56.87, Oracle 70.12 +- 4.02); with the bench profile's shorter
-#: schedules no interval excluded 0. It costs about 1,140 CPU s per task and seed on the
-#: faster EPYC, against the bench profile's 700, and its Source Only and Oracle seed std
-#: (3.6, 4.0 AP_3D) are over the 2 that the bench profile meets. The whole ``wlst demo`` took
-#: 549 s (977 CPU s) on two idle cores of a Zen 5 EPYC, where it trains in bfloat16.
+#: pre-training epochs (720 steps) and ten self-training epochs in five rounds of two (WLST:
+#: five rounds, its autolabeler re-trained 1 + 1 epochs in each) instead of 16 and two;
+#: everything else is the bench profile's. On waymo-kitti over three seeds at ``e6b1396``
+#: (README; a 2-core Zen 5 EPYC, bfloat16) AP_3D: Source Only 15.50 +- 3.72, SN 55.50, ST3D
+#: 55.46, ST3D (w/ SN) 61.08, WLST 60.41, Oracle 70.94 +- 5.92; no adaptation method ahead of
+#: another with 95 % confidence. The whole ``wlst demo`` took 549 s (977 CPU s) on two idle
+#: cores of that CPU; about 1,140 CPU s on the AVX2 EPYC of the faster kind, against the
+#: bench profile's 700.
 BENCH_LONG = replace(BENCH, name="bench-long", experiment=replace(
     BENCH.experiment, pretrain=replace(BENCH.experiment.pretrain, epochs=24),
     selftrain=replace(BENCH.experiment.selftrain, epochs=10, update_every=2)))
