@@ -1,1 +1,1 @@
-"""Training utilities: atomic checkpoints, distributed (torchrun/DDP) helpers, training loops."""
+"""Training utilities: atomic checkpoints, distributed (torchrun/DDP) helpers, frozen batch norms."""

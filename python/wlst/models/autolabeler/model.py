@@ -43,6 +43,7 @@ from wlst.models.autolabeler.frustum import (
 from wlst.models.autolabeler.losses import box_loss
 from wlst.models.autolabeler.matching import inference_batches, match_pseudo_boxes
 from wlst.models.autolabeler.nets import AutolabelerNet
+from wlst.train.batchnorm import freeze_batchnorm
 from wlst.train.checkpoint import load_checkpoint, save_checkpoint
 
 __all__ = ["AutolabelResult", "Autolabeler", "EpochLog", "inference_batches", "match_pseudo_boxes"]
@@ -256,9 +257,7 @@ class Autolabeler:
             self.net.seg.eval()
             params = [p for n, p in self.net.named_parameters() if not n.startswith("seg.")]
         if frozen_bn:
-            for bn in self.net.modules():
-                if isinstance(bn, torch.nn.modules.batchnorm._BatchNorm):
-                    bn.eval()
+            freeze_batchnorm(self.net)
         ids = {id(p) for p in params}
         for p in self.net.parameters():
             p.requires_grad_(id(p) in ids)

@@ -56,6 +56,7 @@ from wlst.errors import CheckpointError, ConfigError, InvalidInputError
 from wlst.models.detector.api import DEFAULT_CLASS, Detections, DetectionTarget, DetectorBatch, make_batch
 from wlst.models.detector.dsnorm import use_domain
 from wlst.train import distributed as D
+from wlst.train.batchnorm import freeze_batchnorm
 from wlst.train.checkpoint import atomic_write_json, load_checkpoint, save_checkpoint
 
 __all__ = [
@@ -431,9 +432,7 @@ def train_detector(
     frames_seen = 0
     net.train()
     if cfg.freeze_batchnorm:
-        for m in core.modules():
-            if isinstance(m, nn.modules.batchnorm._BatchNorm):
-                m.eval()
+        freeze_batchnorm(core)
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
